@@ -115,6 +115,7 @@ def build_coverage_grid(
     blocked_padded: np.ndarray,
     cell_px: float,
     radius_px: float,
+    shift: tuple[float, float] = (0.0, 0.0),
 ) -> CoverageGrid:
     """Lay coverage cells over ``reachable`` robot centres (see module docstring).
 
@@ -124,9 +125,11 @@ def build_coverage_grid(
         blocked_padded: non-free mask padded by one blocked pixel.
         cell_px: cell edge [px], normally coverage width / resolution.
         radius_px: robot radius [px] for move checks.
+        shift: lattice offset as fractions of a cell (row, col), in [0, 1).
     """
     floor_rows, floor_cols = np.nonzero(floor)
-    origin = (float(floor_rows.min()), float(floor_cols.min()))
+    origin = np.array([float(floor_rows.min()), float(floor_cols.min())])
+    origin -= np.asarray(shift, dtype=float) * cell_px
     rows, cols = np.nonzero(reachable)
     blk_r = np.floor((rows + 0.5 - origin[0]) / cell_px).astype(np.int64)
     blk_c = np.floor((cols + 0.5 - origin[1]) / cell_px).astype(np.int64)
@@ -139,6 +142,16 @@ def build_coverage_grid(
     first = order[np.r_[True, block_id[order][1:] != block_id[order][:-1]]]
     blocks = np.stack([blk_r[first], blk_c[first]], axis=1)
     anchors = np.stack([rows[first] + 0.5, cols[first] + 0.5], axis=1).astype(np.float64)
+    # Prefer the exact block centre, so that lanes lie exactly one cell apart.
+    centres = origin + (blocks + 0.5) * cell_px
+    own = np.floor(centres).astype(np.int64)
+    h, w = reachable.shape
+    inside = (own[:, 0] < h) & (own[:, 1] < w)
+    candidate = np.zeros(len(first), dtype=bool)
+    candidate[inside] = reachable[own[inside, 0], own[inside, 1]]
+    centred = np.nonzero(candidate)[0]
+    clear = _segments_clear(blocked_padded, centres[centred], own[centred] + 0.5, radius_px)
+    anchors[centred[clear]] = centres[centred[clear]]
     n = len(first)
     index = np.full(shape, -1, dtype=np.int32)
     index[blocks[:, 0], blocks[:, 1]] = np.arange(n, dtype=np.int32)
@@ -166,7 +179,7 @@ def build_coverage_grid(
                 neighbours[a, k] = b
                 edge_paths[(int(a), b)] = poly
 
-    grid = CoverageGrid(cell_px, origin, shape, index, blocks, anchors, neighbours, edge_paths)
+    grid = CoverageGrid(cell_px, (float(origin[0]), float(origin[1])), shape, index, blocks, anchors, neighbours, edge_paths)
     _bridge_components(grid, reachable, blocked_padded, radius_px)
     return grid
 
@@ -188,7 +201,8 @@ def _local_path(reachable, blocked_padded, anchors, blocks, a, b, cell_px, origi
     path = pixel_path(reachable, start, goal, window)
     if path is None:
         return None
-    points = np.array(path, dtype=np.float64) + 0.5
+    points = np.concatenate([anchors[a][None], np.array(path, dtype=np.float64) + 0.5,
+                             anchors[b][None]])
     return shortcut_polyline(blocked_padded, points, radius_px)
 
 
@@ -217,8 +231,9 @@ def _bridge_components(grid: CoverageGrid, reachable, blocked_padded, radius_px)
         end = path[-1]
         b = int(np.nonzero((grid.anchors[:, 0].astype(int) == end[0])
                            & (grid.anchors[:, 1].astype(int) == end[1]))[0][0])
-        poly = shortcut_polyline(blocked_padded, np.array(path, dtype=np.float64) + 0.5,
-                                 radius_px)
+        points = np.concatenate([grid.anchors[a][None], np.array(path, dtype=np.float64) + 0.5,
+                                 grid.anchors[b][None]])
+        poly = shortcut_polyline(blocked_padded, points, radius_px)
         grid.bridges.append((a, b, poly))
         grid.edge_paths[(a, b)] = poly
         grid.edge_paths[(b, a)] = poly[::-1]

@@ -18,6 +18,11 @@ from fleet.footprint import (
 from fleet.maps import OccupancyMap
 
 
+# Cells are slightly narrower than the coverage width so that neighbouring lanes overlap
+# a little: a floor pixel exactly w/2 from two lanes would otherwise hinge on rounding.
+CELL_TO_WIDTH = 0.98
+
+
 @dataclass
 class Floor:
     """Everything derived from a map, a robot and a start before planning.
@@ -30,8 +35,7 @@ class Floor:
         reachable: bool (H, W) feasible centres connected to the start.
         floor: bool (H, W) reachable floor (free pixels within w/2 of a reachable centre).
         start_px: (row, col) start pixel.
-        grid: the coverage grid over ``reachable``.
-        start_cell: the cell whose block holds the start pixel.
+        cell_px: coverage cell edge [px].
     """
 
     occ: OccupancyMap
@@ -41,8 +45,7 @@ class Floor:
     reachable: np.ndarray
     floor: np.ndarray
     start_px: tuple[int, int]
-    grid: CoverageGrid
-    start_cell: int
+    cell_px: float
 
     @property
     def radius_px(self) -> float:
@@ -53,19 +56,24 @@ def prepare_floor(occ: OccupancyMap, robot: RobotSpec, start: str | tuple[float,
                   cell_size_m: float | None = None) -> Floor:
     """Feasible and reachable centres, reachable floor and coverage grid for one start.
 
-    ``cell_size_m`` defaults to the coverage width.
+    ``cell_size_m`` defaults to CELL_TO_WIDTH x the coverage width.
     """
     feasible = feasible_centres(occ, robot.radius_m)
     start_px = resolve_start(occ, feasible, start, robot.radius_m)
     reachable = component_of(feasible, start_px)
     floor = reachable_floor(occ, reachable, robot.width_m)
     blocked_padded = blocked_with_border(occ.free)
-    radius_px = robot.radius_m / occ.resolution_m
-    cell_px = (cell_size_m if cell_size_m is not None else robot.width_m) / occ.resolution_m
-    grid = build_coverage_grid(reachable, floor, blocked_padded, cell_px, radius_px)
-    # Start from the cell that holds the start pixel; its anchor is where the plan begins.
-    br = int(np.floor((start_px[0] + 0.5 - grid.origin_px[0]) / grid.cell_px))
-    bc = int(np.floor((start_px[1] + 0.5 - grid.origin_px[1]) / grid.cell_px))
-    start_cell = int(grid.index[br, bc])
-    return Floor(occ, robot, blocked_padded, feasible, reachable, floor, start_px, grid,
-                 start_cell)
+    cell_m = cell_size_m if cell_size_m is not None else CELL_TO_WIDTH * robot.width_m
+    fl = Floor(occ, robot, blocked_padded, feasible, reachable, floor, start_px,
+               cell_m / occ.resolution_m)
+    return fl
+
+
+def coverage_grid(fl: Floor, shift: tuple[float, float] = (0.0, 0.0)) -> tuple[CoverageGrid, int]:
+    """The coverage grid over the floor with its lattice shifted by ``shift`` cells, and the
+    cell whose block holds the start pixel."""
+    grid = build_coverage_grid(fl.reachable, fl.floor, fl.blocked_padded, fl.cell_px,
+                               fl.radius_px, shift)
+    br = int(np.floor((fl.start_px[0] + 0.5 - grid.origin_px[0]) / grid.cell_px))
+    bc = int(np.floor((fl.start_px[1] + 0.5 - grid.origin_px[1]) / grid.cell_px))
+    return grid, int(grid.index[br, bc])

@@ -36,6 +36,7 @@ import numba
 import numpy as np
 
 from fleet.coverage_grid import CoverageGrid
+from fleet.geometry import shortcut_polyline
 from robot_agent.binn import BinnParams, activity_step, external_input, local_activity_step
 
 RULES = ("zigzag", "yang-luo", "heuristic")
@@ -50,6 +51,8 @@ LANE_REVERSE = 2.0
 LANE_SHIFT_BACK = 1.5
 DIAGONAL = 1.0
 STRANDED_BONUS = 4.0
+BOUNDARY_WEIGHT = 3.0
+BOUNDARY_DIRS = (E, N, W, S)
 
 
 @dataclass
@@ -75,13 +78,21 @@ class PlannerState:
 
 @dataclass
 class CoveragePlan:
-    """A coverage plan: the cells visited in order (start first) and how it was made."""
+    """A coverage plan: the cells visited in order (start first) and how it was made.
+
+    ``escape_spans`` holds (i, j) index pairs into ``cells``: cells[i..j] is a deadlock
+    escape from cells[i] to the uncovered cells[j] over covered cells.
+    """
 
     cells: list[int]
     rule: str
-    escapes: int
     planning_s: float
     covered: np.ndarray = field(repr=False)
+    escape_spans: list[tuple[int, int]] = field(default_factory=list)
+
+    @property
+    def escapes(self) -> int:
+        return len(self.escape_spans)
 
 
 def sweep_axis(grid: CoverageGrid) -> int:
@@ -93,11 +104,14 @@ def sweep_axis(grid: CoverageGrid) -> int:
 
 
 def new_state(grid: CoverageGrid, start_cell: int, params: BinnParams,
-              covered: np.ndarray | None = None) -> PlannerState:
-    """Planner state at ``start_cell`` (marked covered) with a settled landscape."""
+              covered: np.ndarray | None = None, lane_axis: int | None = None) -> PlannerState:
+    """Planner state at ``start_cell`` (marked covered) with a settled landscape.
+
+    ``lane_axis`` (E for lanes along rows, S along columns) defaults to ``sweep_axis``.
+    """
     covered = np.zeros(grid.n_cells, dtype=bool) if covered is None else covered.copy()
     covered[start_cell] = True
-    lane = sweep_axis(grid)
+    lane = sweep_axis(grid) if lane_axis is None else lane_axis
     state = PlannerState(
         cell=start_cell,
         covered=covered,
@@ -159,20 +173,25 @@ def choose_next(grid: CoverageGrid, state: PlannerState, rule: str, params: Binn
         if rule == "yang-luo":
             score = x_j + params.c * _turn_term(state.heading, k)
         else:
+            free_around = _uncovered_neighbours(grid, state, j, peer_cells, BOUNDARY_DIRS)
             score = _zigzag_preference(state, k) + x_j
-            if not _has_uncovered_neighbour(grid, state, j, peer_cells):
+            score += BOUNDARY_WEIGHT * (len(BOUNDARY_DIRS) - free_around)
+            if _uncovered_neighbours(grid, state, j, peer_cells, range(8)) == 0:
                 score += STRANDED_BONUS
         if score > best_score:
             best, best_score = j, score
     return best
 
 
-def _has_uncovered_neighbour(grid: CoverageGrid, state: PlannerState, j: int,
-                             peer_cells: frozenset[int]) -> bool:
-    for m in grid.neighbours[j]:
+def _uncovered_neighbours(grid: CoverageGrid, state: PlannerState, j: int,
+                          peer_cells: frozenset[int], dirs: Iterable[int]) -> int:
+    """Uncovered neighbours of cell j in ``dirs``, other than the robot's own cell."""
+    count = 0
+    for d in dirs:
+        m = grid.neighbours[j, d]
         if m >= 0 and m != state.cell and not state.covered[m] and m not in peer_cells:
-            return True
-    return False
+            count += 1
+    return count
 
 
 def move_direction(grid: CoverageGrid, a: int, b: int) -> int:
@@ -246,18 +265,19 @@ def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
-                  params: BinnParams | None = None, peer_cells: Iterable[int] = ()) -> CoveragePlan:
+                  params: BinnParams | None = None, peer_cells: Iterable[int] = (),
+                  lane_axis: int | None = None) -> CoveragePlan:
     """Plan until every reachable cell is covered (or only peer-blocked cells remain)."""
     if rule not in RULES:
         raise ValueError(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
     params = BinnParams() if params is None else params
     t0 = time.perf_counter()
     peers = frozenset(int(p) for p in peer_cells)
-    state = new_state(grid, start_cell, params)
+    state = new_state(grid, start_cell, params, lane_axis=lane_axis)
     inputs = lattice_inputs(grid, state.covered, peers, params)
     csr = grid.graph_csr()
     cells = [start_cell]
-    escapes = 0
+    spans: list[tuple[int, int]] = []
     while True:
         nxt = choose_next(grid, state, rule, params, peers)
         if nxt >= 0:
@@ -267,17 +287,32 @@ def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
         path = escape_path(grid, csr, state, peers)
         if not path:
             break
-        escapes += 1
+        spans.append((len(cells) - 1, len(cells) - 1 + len(path)))
         for cell in path:
             advance(grid, state, cell, params, inputs)
             cells.append(cell)
-    return CoveragePlan(cells, rule, escapes, time.perf_counter() - t0, state.covered)
+    return CoveragePlan(cells, rule, time.perf_counter() - t0, state.covered, spans)
 
 
 
-def plan_polyline(grid: CoverageGrid, cells: list[int]) -> np.ndarray:
-    """The plan as one (M, 2) polyline in pixel units through the moves' points."""
+def plan_polyline(grid: CoverageGrid, plan: CoveragePlan,
+                  blocked_padded: np.ndarray | None = None, radius_px: float = 0.0) -> np.ndarray:
+    """The plan as one (M, 2) polyline in pixel units through the moves' points.
+
+    With ``blocked_padded`` the escapes are string-pulled: they cross only covered
+    cells, so they may leave the anchors wherever the straight line is collision-free.
+    """
+    cells = plan.cells
+    starts = {i: j for i, j in plan.escape_spans} if blocked_padded is not None else {}
     parts = [grid.anchors[cells[0]][None, :]]
-    for a, b in zip(cells[:-1], cells[1:], strict=True):
-        parts.append(grid.move_polyline(a, b)[1:])
+    i = 0
+    while i < len(cells) - 1:
+        j = starts.get(i, i + 1)
+        moves = [grid.move_polyline(a, b)[1:] for a, b in zip(cells[i:j], cells[i + 1:j + 1],
+                                                               strict=True)]
+        if j > i + 1:
+            points = np.concatenate([grid.anchors[cells[i]][None, :], *moves])
+            moves = [shortcut_polyline(blocked_padded, points, radius_px)[1:]]
+        parts.extend(moves)
+        i = j
     return np.concatenate(parts)

@@ -1,0 +1,127 @@
+"""Offline single-robot coverage planning, as one recipe:
+
+(1) lay the coverage grid  (2) plan the cell sequence with the BINN planner
+(3) turn it into a collision-free path (string-pulled escapes, a start leg)
+(4) complete the missed floor with detours  (5) time the trajectory  (6) measure.
+
+For the default ``zigzag`` rule, steps (1)-(4) are tried for both sweep axes and two
+lattice offsets, and the path that needs the least repeated floor is kept.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fleet.coverage_grid import CoverageGrid
+from fleet.floor import Floor, coverage_grid
+from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
+from fleet.metrics import coverage_metrics, overlap_pct
+from fleet.trajectory import timed_trajectory
+from robot_agent.binn import BinnParams
+from robot_agent.completion import complete_floor
+from robot_agent.planner import E, S, CoveragePlan, plan_coverage, plan_polyline
+
+# Completion adds a visit point only where it sweeps at least this share of a cell.
+MIN_GAIN_CELLS = 0.1
+ZIGZAG_TRIES = (((0.0, 0.0), E), ((0.0, 0.0), S), ((0.5, 0.5), E), ((0.5, 0.5), S))
+
+
+@dataclass
+class OfflinePlan:
+    """The result of ``plan_offline`` (pixel units unless a name says otherwise)."""
+
+    rule: str
+    grid: CoverageGrid
+    cell_plan: CoveragePlan
+    path_px: np.ndarray
+    visits_added: int
+    lane_axis: str
+    shift: tuple[float, float]
+    planning_s: float
+    tries: int
+
+
+def start_leg(fl: Floor, anchor: np.ndarray) -> np.ndarray:
+    """Collision-free polyline from the start pixel centre to the start cell's anchor."""
+    start = np.array(fl.start_px, dtype=np.float64) + 0.5
+    if segment_is_clear(fl.blocked_padded, start[0], start[1], anchor[0], anchor[1],
+                        fl.radius_px):
+        return np.stack([start, anchor])
+    goal = np.zeros_like(fl.reachable)
+    goal[int(anchor[0]), int(anchor[1])] = True
+    pixels = pixel_path(fl.reachable, fl.start_px, goal)
+    points = np.concatenate([np.array(pixels, dtype=np.float64) + 0.5, anchor[None]])
+    return shortcut_polyline(fl.blocked_padded, points, fl.radius_px)
+
+
+def _path_cost(fl: Floor, path_px: np.ndarray) -> float:
+    """Repeated floor plus missed floor share: lower is better."""
+    m = coverage_metrics(fl.floor, path_px, fl.occ.resolution_m, fl.robot.width_m, path_px)
+    return m["redundancy"] + (100.0 - m["coverage_pct"]) / 100.0
+
+
+def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = None,
+                 completion: bool = True, tries: int | None = None) -> OfflinePlan:
+    """Plan a complete-coverage path for one robot over ``fl`` (steps 1-4 of the recipe)."""
+    t0 = time.perf_counter()
+    options = ZIGZAG_TRIES if rule == "zigzag" else (((0.0, 0.0), None),)
+    options = options[: tries if tries is not None else len(options)]
+    best: OfflinePlan | None = None
+    best_cost = np.inf
+    grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
+    cover_px = fl.robot.width_m / 2 / fl.occ.resolution_m
+    min_gain_px = MIN_GAIN_CELLS * fl.cell_px**2
+    for shift, axis in options:
+        if shift not in grids:
+            grids[shift] = coverage_grid(fl, shift)
+        grid, start_cell = grids[shift]
+        cell_plan = plan_coverage(grid, start_cell, rule, params, lane_axis=axis)
+        path = plan_polyline(grid, cell_plan, fl.blocked_padded, fl.radius_px)
+        path = np.concatenate([start_leg(fl, grid.anchors[start_cell])[:-1], path])
+        added = 0
+        if completion:
+            path, added = complete_floor(path, fl.floor, fl.reachable, fl.blocked_padded,
+                                         fl.radius_px, cover_px, min_gain_px)
+        cost = _path_cost(fl, path) if len(options) > 1 else 0.0
+        if cost < best_cost:
+            best_cost = cost
+            axis_name = {E: "rows", S: "columns", None: "none"}[axis]
+            best = OfflinePlan(rule, grid, cell_plan, path, added, axis_name, shift, 0.0,
+                               len(options))
+    assert best is not None
+    best.planning_s = time.perf_counter() - t0
+    return best
+
+
+def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:
+    """The run-record metrics of one robot, computed from its timed trajectory [m, s]."""
+    xy = trajectory[:, 1:3]
+    rows, cols = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
+    path_px = np.column_stack([rows, cols])
+    m = coverage_metrics(fl.floor, path_px, fl.occ.resolution_m, fl.robot.width_m, xy)
+    return {
+        "coverage_pct": m["coverage_pct"],
+        "cell_coverage_pct": 100.0 * float(plan.cell_plan.covered.mean()),
+        "path_length_m": m["path_length_m"],
+        "turns": m["turns"],
+        "rotation_rad": m["rotation_rad"],
+        "overlap_pct": overlap_pct(plan.cell_plan.cells),
+        "redundancy": m["redundancy"],
+        "makespan_s": float(trajectory[-1, 0]),
+        "planning_s": plan.planning_s,
+        "cells": plan.grid.n_cells,
+        "escapes": plan.cell_plan.escapes,
+        "visits_added": plan.visits_added,
+        "floor_area_m2": m["floor_area_m2"],
+        "covered_area_m2": m["covered_area_m2"],
+    }
+
+
+def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
+    """Timed (t, x, y, theta) trajectory of the plan in the map frame."""
+    x, y = fl.occ.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
+    return timed_trajectory(np.column_stack([x, y]), fl.robot.max_speed_mps,
+                            fl.robot.max_turn_rate_rps)
