@@ -179,7 +179,8 @@ def build_coverage_grid(
                 neighbours[a, k] = b
                 edge_paths[(int(a), b)] = poly
 
-    grid = CoverageGrid(cell_px, (float(origin[0]), float(origin[1])), shape, index, blocks, anchors, neighbours, edge_paths)
+    grid = CoverageGrid(cell_px, (float(origin[0]), float(origin[1])), shape, index, blocks,
+                        anchors, neighbours, edge_paths)
     _bridge_components(grid, reachable, blocked_padded, radius_px)
     return grid
 

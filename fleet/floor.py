@@ -17,10 +17,10 @@ from fleet.footprint import (
 )
 from fleet.maps import OccupancyMap
 
-
 # Cells are slightly narrower than the coverage width so that neighbouring lanes overlap
 # a little: a floor pixel exactly w/2 from two lanes would otherwise hinge on rounding.
 CELL_TO_WIDTH = 0.98
+SAFETY_MARGIN_PX = 0.02
 
 
 @dataclass
@@ -49,7 +49,14 @@ class Floor:
 
     @property
     def radius_px(self) -> float:
+        """Robot radius [px]."""
         return self.robot.radius_m / self.occ.resolution_m
+
+    @property
+    def clear_radius_px(self) -> float:
+        """Radius [px] for move checks: the robot radius plus SAFETY_MARGIN_PX, so that
+        rounding trajectory coordinates never puts the footprint on a wall."""
+        return self.radius_px + SAFETY_MARGIN_PX
 
 
 def prepare_floor(occ: OccupancyMap, robot: RobotSpec, start: str | tuple[float, float],
@@ -73,7 +80,7 @@ def coverage_grid(fl: Floor, shift: tuple[float, float] = (0.0, 0.0)) -> tuple[C
     """The coverage grid over the floor with its lattice shifted by ``shift`` cells, and the
     cell whose block holds the start pixel."""
     grid = build_coverage_grid(fl.reachable, fl.floor, fl.blocked_padded, fl.cell_px,
-                               fl.radius_px, shift)
+                               fl.clear_radius_px, shift)
     br = int(np.floor((fl.start_px[0] + 0.5 - grid.origin_px[0]) / grid.cell_px))
     bc = int(np.floor((fl.start_px[1] + 0.5 - grid.origin_px[1]) / grid.cell_px))
     return grid, int(grid.index[br, bc])

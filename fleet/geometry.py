@@ -85,7 +85,40 @@ def polyline_is_clear(blocked_padded, points, radius_px):
     return True
 
 
-_STEPS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+@numba.njit(cache=True)
+def _window_dijkstra(passable, goals, start_r, start_c):
+    """8-connected Dijkstra on a window; returns the flat index path start -> first goal."""
+    h, w = passable.shape
+    dist = np.full(h * w, np.inf)
+    parent = np.full(h * w, -1, dtype=np.int64)
+    source = start_r * w + start_c
+    dist[source] = 0.0
+    heap = [(0.0, source)]
+    sqrt2 = np.sqrt(2.0)
+    while len(heap) > 0:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        r, c = u // w, u % w
+        if goals[r, c]:
+            rev = [u]
+            while rev[-1] != source:
+                rev.append(parent[rev[-1]])
+            return np.array(rev[::-1])
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if dr == 0 and dc == 0:
+                    continue
+                nr, nc = r + dr, c + dc
+                if nr < 0 or nc < 0 or nr >= h or nc >= w or not passable[nr, nc]:
+                    continue
+                nd = d + (sqrt2 if dr != 0 and dc != 0 else 1.0)
+                v = nr * w + nc
+                if nd < dist[v]:
+                    dist[v] = nd
+                    parent[v] = u
+                    heapq.heappush(heap, (nd, v))
+    return np.zeros(0, dtype=np.int64)
 
 
 def pixel_path(
@@ -94,7 +127,7 @@ def pixel_path(
     goals: np.ndarray,
     window: tuple[int, int, int, int] | None = None,
 ) -> list[tuple[int, int]] | None:
-    """Shortest 8-connected path (lengths 1 and sqrt 2) over ``passable`` pixels.
+    """Shortest 8-connected path (steps of 1 and sqrt 2 px) over ``passable`` pixels.
 
     ``goals`` is a boolean mask of target pixels; the search stops at the first one.
     ``window`` = (r0, r1, c0, c1) limits the search to rows r0:r1 and cols c0:c1.
@@ -102,31 +135,15 @@ def pixel_path(
     """
     h, w = passable.shape
     r0, r1, c0, c1 = window if window is not None else (0, h, 0, w)
-    dist: dict[tuple[int, int], float] = {start: 0.0}
-    parent: dict[tuple[int, int], tuple[int, int]] = {}
-    heap = [(0.0, start)]
-    sqrt2 = float(np.sqrt(2.0))
-    while heap:
-        d, node = heapq.heappop(heap)
-        if d > dist.get(node, np.inf):
-            continue
-        if goals[node]:
-            path = [node]
-            while node in parent:
-                node = parent[node]
-                path.append(node)
-            return path[::-1]
-        r, c = node
-        for dr, dc in _STEPS:
-            nr, nc = r + dr, c + dc
-            if not (r0 <= nr < r1 and c0 <= nc < c1) or not passable[nr, nc]:
-                continue
-            nd = d + (sqrt2 if dr and dc else 1.0)
-            if nd < dist.get((nr, nc), np.inf):
-                dist[(nr, nc)] = nd
-                parent[(nr, nc)] = node
-                heapq.heappush(heap, (nd, (nr, nc)))
-    return None
+    if not (r0 <= start[0] < r1 and c0 <= start[1] < c1):
+        return None
+    flat = _window_dijkstra(np.ascontiguousarray(passable[r0:r1, c0:c1]),
+                            np.ascontiguousarray(goals[r0:r1, c0:c1]),
+                            start[0] - r0, start[1] - c0)
+    if flat.size == 0:
+        return None
+    ww = c1 - c0
+    return [(int(v // ww) + r0, int(v % ww) + c0) for v in flat]
 
 
 def shortcut_polyline(

@@ -22,7 +22,7 @@ from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
 from robot_agent.completion import complete_floor
-from robot_agent.planner import E, S, CoveragePlan, plan_coverage, plan_polyline
+from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
 # Completion adds a visit point only where it sweeps at least this share of a cell.
 MIN_GAIN_CELLS = 0.1
@@ -48,13 +48,13 @@ def start_leg(fl: Floor, anchor: np.ndarray) -> np.ndarray:
     """Collision-free polyline from the start pixel centre to the start cell's anchor."""
     start = np.array(fl.start_px, dtype=np.float64) + 0.5
     if segment_is_clear(fl.blocked_padded, start[0], start[1], anchor[0], anchor[1],
-                        fl.radius_px):
+                        fl.clear_radius_px):
         return np.stack([start, anchor])
     goal = np.zeros_like(fl.reachable)
     goal[int(anchor[0]), int(anchor[1])] = True
     pixels = pixel_path(fl.reachable, fl.start_px, goal)
     points = np.concatenate([np.array(pixels, dtype=np.float64) + 0.5, anchor[None]])
-    return shortcut_polyline(fl.blocked_padded, points, fl.radius_px)
+    return shortcut_polyline(fl.blocked_padded, points, fl.clear_radius_px)
 
 
 def _path_cost(fl: Floor, path_px: np.ndarray) -> float:
@@ -79,12 +79,12 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
             grids[shift] = coverage_grid(fl, shift)
         grid, start_cell = grids[shift]
         cell_plan = plan_coverage(grid, start_cell, rule, params, lane_axis=axis)
-        path = plan_polyline(grid, cell_plan, fl.blocked_padded, fl.radius_px)
+        path = plan_polyline(grid, cell_plan, fl.blocked_padded, fl.clear_radius_px)
         path = np.concatenate([start_leg(fl, grid.anchors[start_cell])[:-1], path])
         added = 0
         if completion:
             path, added = complete_floor(path, fl.floor, fl.reachable, fl.blocked_padded,
-                                         fl.radius_px, cover_px, min_gain_px)
+                                         fl.clear_radius_px, cover_px, min_gain_px)
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0
         if cost < best_cost:
             best_cost = cost

@@ -77,7 +77,7 @@ def external_input(blocked: np.ndarray, covered: np.ndarray, E: float) -> np.nda
 
 
 @numba.njit(cache=True, fastmath=True)
-def _shunting_step(x, inputs, out, A, B, D, mu, dt, r0, r1, c0, c1):
+def shunting_step_window(x, inputs, out, A, B, D, mu, dt, r0, r1, c0, c1):
     h, w = x.shape
     w_edge = mu
     w_diag = mu / np.sqrt(2.0)
@@ -108,7 +108,7 @@ def activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
     """One exact shunting step of the whole lattice (Jacobi: neighbours from the old x)."""
     out = np.empty_like(x)
     h, w = x.shape
-    _shunting_step(x, inputs, out, params.A, params.B, params.D, params.mu,
+    shunting_step_window(x, inputs, out, params.A, params.B, params.D, params.mu,
                    params.dt if dt is None else dt, 0, h, 0, w)
     return out
 
@@ -129,7 +129,7 @@ def local_activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
     pc0, pc1 = max(c0 - 1, 0), min(c1 + 1, w)
     sub = x[pr0:pr1, pc0:pc1]
     sub_out = sub.copy()
-    _shunting_step(sub, inputs[pr0:pr1, pc0:pc1], sub_out, params.A, params.B, params.D,
+    shunting_step_window(sub, inputs[pr0:pr1, pc0:pc1], sub_out, params.A, params.B, params.D,
                    params.mu, params.dt, r0 - pr0, r1 - pr0, c0 - pc0, c1 - pc0)
     x[r0:r1, c0:c1] = sub_out[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
 

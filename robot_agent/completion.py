@@ -72,37 +72,33 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
     """Insert visit points (pixel units) into the polyline by cheapest collision-free insertion."""
     if len(visits) == 0 or len(path) < 2:
         return path
-    tree = cKDTree(path)
     k = min(candidates, len(path))
-    _, near = tree.query(visits, k=k)
-    near = np.atleast_2d(near)
-    per_segment: dict[int, list[tuple[float, np.ndarray]]] = {}
-    for q, vertices in zip(visits, near, strict=True):
-        best, best_cost = -1, np.inf
-        for v in np.unique(vertices):
-            for s in (v - 1, v):
-                if s < 0 or s >= len(path) - 1:
-                    continue
-                a, b = path[s], path[s + 1]
-                cost = np.hypot(*(q - a)) + np.hypot(*(b - q)) - np.hypot(*(b - a))
-                if cost < best_cost:
-                    best, best_cost = s, cost
-        if best < 0:
-            continue
-        a, b = path[best], path[best + 1]
-        ab = b - a
-        t = float(np.dot(q - a, ab) / max(np.dot(ab, ab), 1e-12))
-        per_segment.setdefault(best, []).append((t, q))
+    _, near = cKDTree(path).query(visits, k=k)
+    near = near.reshape(len(visits), k)
+    # Candidate segments: the ones before and after each nearby vertex.
+    seg = np.clip(np.concatenate([near - 1, near], axis=1), 0, len(path) - 2)
+    a, b = path[seg], path[seg + 1]
+    q = visits[:, None, :]
+    cost = (np.hypot(*(q - a).transpose(2, 0, 1)) + np.hypot(*(b - q).transpose(2, 0, 1))
+            - np.hypot(*(b - a).transpose(2, 0, 1)))
+    best = seg[np.arange(len(visits)), np.argmin(cost, axis=1)]
+    ab = path[best + 1] - path[best]
+    t = np.einsum("ij,ij->i", visits - path[best], ab) / np.maximum(
+        np.einsum("ij,ij->i", ab, ab), 1e-12)
+    order = np.lexsort((t, best))
     out = [path[0]]
+    pos = 0
     for s in range(len(path) - 1):
         last = out[-1]
-        for _, q in sorted(per_segment.get(s, []), key=lambda item: item[0]):
-            nxt = path[s + 1]
+        nxt = path[s + 1]
+        while pos < len(order) and best[order[pos]] == s:
+            q = visits[order[pos]]
+            pos += 1
             if segment_is_clear(blocked_padded, last[0], last[1], q[0], q[1], radius_px) and \
                     segment_is_clear(blocked_padded, q[0], q[1], nxt[0], nxt[1], radius_px):
                 out.append(q)
                 last = q
-        out.append(path[s + 1])
+        out.append(nxt)
     return np.array(out)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from fleet.coverage_grid import CoverageGrid
 from fleet.geometry import shortcut_polyline
-from robot_agent.binn import BinnParams, activity_step, external_input, local_activity_step
+from robot_agent.binn import BinnParams, activity_step, external_input, shunting_step_window
 
 RULES = ("zigzag", "yang-luo", "heuristic")
 DIRECTION_ANGLES = np.arange(8) * (np.pi / 4)  # E=0, NE=pi/4, N=pi/2, ... (rows grow down)
@@ -136,7 +136,15 @@ def lattice_inputs(grid: CoverageGrid, covered: np.ndarray, peers: Iterable[int]
     return external_input(blocked, covered_lattice, params.E)
 
 
-def _turn_term(heading: int, k: int) -> float:
+RULE_IDS = {"zigzag": 0, "yang-luo": 1, "heuristic": 2}
+_ZIGZAG, _YANG_LUO, _HEURISTIC = 0, 1, 2
+_LIN_ORDER = np.array(LIN_2019_ORDER, dtype=np.int64)
+_ALL_DIRS = np.arange(8, dtype=np.int64)
+_BOUNDARY_DIRS = np.array(BOUNDARY_DIRS, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _turn_term(heading, k):
     """y_j = 1 - |dpsi_j| / pi for a move in direction k after a move in ``heading``."""
     if heading < 0:
         return 1.0
@@ -144,8 +152,8 @@ def _turn_term(heading: int, k: int) -> float:
     return 1.0 - min(d, 8 - d) / 4.0
 
 
-def _zigzag_preference(state: PlannerState, k: int) -> float:
-    lane, shift = state.lane_dir, state.shift_dir
+@numba.njit(cache=True)
+def _zigzag_preference(lane, shift, k):
     if k == lane:
         return LANE_CONTINUE
     if k == shift:
@@ -157,72 +165,82 @@ def _zigzag_preference(state: PlannerState, k: int) -> float:
     return DIAGONAL
 
 
-def choose_next(grid: CoverageGrid, state: PlannerState, rule: str, params: BinnParams,
-                peer_cells: frozenset[int] = frozenset()) -> int:
-    """The neighbour cell to enter next by ``rule``, or -1 when no neighbour is uncovered."""
-    best, best_score = -1, -np.inf
-    order = LIN_2019_ORDER if rule == "heuristic" else range(8)
-    for k in order:
-        j = int(grid.neighbours[state.cell, k])
-        if j < 0 or state.covered[j] or j in peer_cells:
-            continue
-        br, bc = grid.blocks[j]
-        x_j = float(state.activity[br, bc])
-        if rule == "heuristic":
-            return j  # the first uncovered neighbour in Lin's order
-        if rule == "yang-luo":
-            score = x_j + params.c * _turn_term(state.heading, k)
-        else:
-            free_around = _uncovered_neighbours(grid, state, j, peer_cells, BOUNDARY_DIRS)
-            score = _zigzag_preference(state, k) + x_j
-            score += BOUNDARY_WEIGHT * (len(BOUNDARY_DIRS) - free_around)
-            if _uncovered_neighbours(grid, state, j, peer_cells, range(8)) == 0:
-                score += STRANDED_BONUS
-        if score > best_score:
-            best, best_score = j, score
-    return best
-
-
-def _uncovered_neighbours(grid: CoverageGrid, state: PlannerState, j: int,
-                          peer_cells: frozenset[int], dirs: Iterable[int]) -> int:
-    """Uncovered neighbours of cell j in ``dirs``, other than the robot's own cell."""
+@numba.njit(cache=True)
+def _uncovered_around(neighbours, covered, blocked, j, own, dirs):
+    """Uncovered, unblocked neighbours of cell j in ``dirs``, other than cell ``own``."""
     count = 0
     for d in dirs:
-        m = grid.neighbours[j, d]
-        if m >= 0 and m != state.cell and not state.covered[m] and m not in peer_cells:
+        m = neighbours[j, d]
+        if m >= 0 and m != own and not covered[m] and not blocked[m]:
             count += 1
     return count
 
 
-def move_direction(grid: CoverageGrid, a: int, b: int) -> int:
+@numba.njit(cache=True)
+def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, c):
+    cell, heading, lane, shift = memory[0], memory[1], memory[2], memory[3]
+    best = -1
+    best_score = -np.inf
+    for rank in range(8):
+        k = _LIN_ORDER[rank] if rule == _HEURISTIC else rank
+        j = neighbours[cell, k]
+        if j < 0 or covered[j] or blocked[j]:
+            continue
+        if rule == _HEURISTIC:
+            return j  # the first uncovered neighbour in Lin's order
+        x_j = activity[blocks[j, 0], blocks[j, 1]]
+        if rule == _YANG_LUO:
+            score = x_j + c * _turn_term(heading, k)
+        else:
+            free = _uncovered_around(neighbours, covered, blocked, j, cell, _BOUNDARY_DIRS)
+            score = _zigzag_preference(lane, shift, k) + x_j
+            score += BOUNDARY_WEIGHT * (_BOUNDARY_DIRS.shape[0] - free)
+            if _uncovered_around(neighbours, covered, blocked, j, cell, _ALL_DIRS) == 0:
+                score += STRANDED_BONUS
+        if score > best_score:
+            best = j
+            best_score = score
+    return best
+
+
+@numba.njit(cache=True)
+def _direction(blocks, a, b):
     """Direction index of the lattice step a -> b (nearest of the 8 for longer moves)."""
-    d = grid.blocks[b] - grid.blocks[a]
-    angle = np.arctan2(-d[0], d[1])
+    angle = np.arctan2(-(blocks[b, 0] - blocks[a, 0]), blocks[b, 1] - blocks[a, 1])
     return int(np.rint(angle / (np.pi / 4))) % 8
 
 
-def advance(grid: CoverageGrid, state: PlannerState, nxt: int, params: BinnParams,
-            inputs: np.ndarray) -> None:
-    """Move to ``nxt``, mark it covered, update zig-zag memory and the local landscape."""
-    k = move_direction(grid, state.cell, nxt)
-    lane_axis = {state.lane_dir, (state.lane_dir + 4) % 8}
-    shift_axis = {state.shift_dir, (state.shift_dir + 4) % 8}
-    if k in lane_axis:
-        state.lane_dir = k
-    elif k in shift_axis:
-        state.shift_dir = k
-        state.lane_dir = (state.lane_dir + 4) % 8
-    state.heading = k
-    state.cell = nxt
-    if not state.covered[nxt]:
-        state.covered[nxt] = True
-        br, bc = grid.blocks[nxt]
-        inputs[br, bc] = 0.0
-    local_activity_step(state.activity, inputs, params, tuple(grid.blocks[nxt]))
+@numba.njit(cache=True)
+def _advance(blocks, activity, inputs, covered, memory, nxt, A, B, D, mu, dt, window):
+    k = _direction(blocks, memory[0], nxt)
+    lane, shift = memory[2], memory[3]
+    if k == lane or k == (lane + 4) % 8:
+        memory[2] = k
+    elif k == shift or k == (shift + 4) % 8:
+        memory[3] = k
+        memory[2] = (lane + 4) % 8  # a lane shift reverses the lane: the zig-zag
+    memory[1] = k
+    memory[0] = nxt
+    r, c = blocks[nxt, 0], blocks[nxt, 1]
+    if not covered[nxt]:
+        covered[nxt] = True
+        inputs[r, c] = 0.0
+    # Local exact shunting step around the robot (Jacobi over a padded window).
+    h, w = activity.shape
+    r0, r1 = max(r - window, 0), min(r + window + 1, h)
+    c0, c1 = max(c - window, 0), min(c + window + 1, w)
+    pr0, pr1 = max(r0 - 1, 0), min(r1 + 1, h)
+    pc0, pc1 = max(c0 - 1, 0), min(c1 + 1, w)
+    sub = activity[pr0:pr1, pc0:pc1].copy()
+    out = sub.copy()
+    shunting_step_window(sub, inputs[pr0:pr1, pc0:pc1], out, A, B, D, mu, dt,
+                   r0 - pr0, r1 - pr0, c0 - pc0, c1 - pc0)
+    activity[r0:r1, c0:c1] = out[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
 
 
 @numba.njit(cache=True)
 def _nearest_target(indptr, indices, lengths, source, wanted, passable):
+    """Dijkstra from ``source`` until the first ``wanted`` cell: (target or -1, parents)."""
     n = indptr.shape[0] - 1
     dist = np.full(n, np.inf)
     parent = np.full(n, -1, dtype=np.int64)
@@ -246,22 +264,81 @@ def _nearest_target(indptr, indices, lengths, source, wanted, passable):
     return -1, parent
 
 
-def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarray],
-                state: PlannerState, peer_cells: frozenset[int] = frozenset()) -> list[int]:
-    """Cells of a shortest path to the nearest uncovered cell (excluding the start), or []."""
-    passable = np.ones(grid.n_cells, dtype=bool)
-    for p in peer_cells:
-        passable[p] = False
-    wanted = ~state.covered & passable
-    if not wanted.any():
-        return []
-    target, parent = _nearest_target(*csr, np.int64(state.cell), wanted, passable)
+@numba.njit(cache=True)
+def _escape(indptr, indices, lengths, covered, blocked, source):
+    """Cells of a shortest path to the nearest uncovered cell, source excluded."""
+    wanted = ~covered & ~blocked
+    target, parent = _nearest_target(indptr, indices, lengths, source, wanted, ~blocked)
     if target < 0:
-        return []
-    path = [int(target)]
-    while path[-1] != state.cell:
-        path.append(int(parent[path[-1]]))
-    return path[::-1][1:]
+        return np.zeros(0, dtype=np.int64)
+    rev = [target]
+    while rev[-1] != source:
+        rev.append(parent[rev[-1]])
+    out = np.empty(len(rev) - 1, dtype=np.int64)
+    for i in range(len(rev) - 1):
+        out[i] = rev[len(rev) - 2 - i]
+    return out
+
+
+@numba.njit(cache=True)
+def _plan_loop(neighbours, blocks, activity, inputs, covered, blocked, memory, rule, c,
+               A, B, D, mu, dt, window, indptr, indices, lengths):
+    cells = [memory[0]]
+    span_from = [0]
+    span_to = [0]
+    while True:
+        nxt = _choose(neighbours, blocks, activity, covered, blocked, memory, rule, c)
+        if nxt >= 0:
+            _advance(blocks, activity, inputs, covered, memory, nxt, A, B, D, mu, dt, window)
+            cells.append(nxt)
+            continue
+        path = _escape(indptr, indices, lengths, covered, blocked, memory[0])
+        if path.shape[0] == 0:
+            break
+        span_from.append(len(cells) - 1)
+        span_to.append(len(cells) - 1 + path.shape[0])
+        for cell in path:
+            _advance(blocks, activity, inputs, covered, memory, cell, A, B, D, mu, dt, window)
+            cells.append(cell)
+    return np.array(cells), np.array(span_from[1:]), np.array(span_to[1:])
+
+
+def _peer_mask(grid: CoverageGrid, peer_cells: Iterable[int]) -> np.ndarray:
+    blocked = np.zeros(grid.n_cells, dtype=bool)
+    blocked[list(peer_cells)] = True
+    return blocked
+
+
+def _memory(state: PlannerState) -> np.ndarray:
+    return np.array([state.cell, state.heading, state.lane_dir, state.shift_dir],
+                    dtype=np.int64)
+
+
+def _store(state: PlannerState, memory: np.ndarray) -> None:
+    state.cell, state.heading, state.lane_dir, state.shift_dir = (int(v) for v in memory)
+
+
+def choose_next(grid: CoverageGrid, state: PlannerState, rule: str, params: BinnParams,
+                peer_cells: Iterable[int] = ()) -> int:
+    """The neighbour cell to enter next by ``rule``, or -1 when no neighbour is uncovered."""
+    return int(_choose(grid.neighbours, grid.blocks, state.activity, state.covered,
+                       _peer_mask(grid, peer_cells), _memory(state), RULE_IDS[rule], params.c))
+
+
+def advance(grid: CoverageGrid, state: PlannerState, nxt: int, params: BinnParams,
+            inputs: np.ndarray) -> None:
+    """Move to ``nxt``, mark it covered, update zig-zag memory and the local landscape."""
+    memory = _memory(state)
+    _advance(grid.blocks, state.activity, inputs, state.covered, memory, nxt, params.A,
+             params.B, params.D, params.mu, params.dt, params.window)
+    _store(state, memory)
+
+
+def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarray],
+                state: PlannerState, peer_cells: Iterable[int] = ()) -> list[int]:
+    """Cells of a shortest path to the nearest uncovered cell (excluding the start), or []."""
+    path = _escape(*csr, state.covered, _peer_mask(grid, peer_cells), np.int64(state.cell))
+    return [int(v) for v in path]
 
 
 def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
@@ -272,27 +349,18 @@ def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
         raise ValueError(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
     params = BinnParams() if params is None else params
     t0 = time.perf_counter()
-    peers = frozenset(int(p) for p in peer_cells)
+    peers = list(peer_cells)
     state = new_state(grid, start_cell, params, lane_axis=lane_axis)
     inputs = lattice_inputs(grid, state.covered, peers, params)
-    csr = grid.graph_csr()
-    cells = [start_cell]
-    spans: list[tuple[int, int]] = []
-    while True:
-        nxt = choose_next(grid, state, rule, params, peers)
-        if nxt >= 0:
-            advance(grid, state, nxt, params, inputs)
-            cells.append(nxt)
-            continue
-        path = escape_path(grid, csr, state, peers)
-        if not path:
-            break
-        spans.append((len(cells) - 1, len(cells) - 1 + len(path)))
-        for cell in path:
-            advance(grid, state, cell, params, inputs)
-            cells.append(cell)
-    return CoveragePlan(cells, rule, time.perf_counter() - t0, state.covered, spans)
-
+    memory = _memory(state)
+    cells, span_from, span_to = _plan_loop(
+        grid.neighbours, grid.blocks, state.activity, inputs, state.covered,
+        _peer_mask(grid, peers), memory, RULE_IDS[rule], params.c, params.A, params.B,
+        params.D, params.mu, params.dt, params.window, *grid.graph_csr())
+    _store(state, memory)
+    spans = [(int(a), int(b)) for a, b in zip(span_from, span_to, strict=True)]
+    return CoveragePlan([int(v) for v in cells], rule, time.perf_counter() - t0,
+                        state.covered, spans)
 
 
 def plan_polyline(grid: CoverageGrid, plan: CoveragePlan,

@@ -1,0 +1,162 @@
+"""The `fleet` command line: thin wrappers that turn errors into one-line messages."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import Annotated, TypeVar
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from fleet.floor import prepare_floor
+from fleet.footprint import RobotSpec
+from fleet.maps import MapError, load_map
+from fleet.plan_run import (
+    DEFAULT_MAP,
+    bench_row,
+    find_maps,
+    markdown_table,
+    parse_start,
+    plan_map,
+    plan_on_floor,
+    write_plan_record,
+)
+from robot_agent.binn import BinnParams
+from robot_agent.planner import RULES
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Multi-robot complete-coverage fleet (BINN planner).")
+err = Console(stderr=True)
+out = Console()
+T = TypeVar("T")
+
+
+def fail(message: str) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def guarded(action: Callable[[], T]) -> T:
+    """Run ``action``; bad input becomes a one-line error and exit code 2."""
+    try:
+        return action()
+    except (MapError, ValueError, OSError) as exc:
+        fail(str(exc))
+        raise  # unreachable: fail raises
+
+
+def robot_spec(radius: float, width: float | None) -> RobotSpec:
+    return guarded(lambda: RobotSpec(radius_m=radius, coverage_width_m=width))
+
+
+def check_rule(rule: str) -> str:
+    if rule not in RULES:
+        fail(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
+    return rule
+
+
+MapOption = Annotated[Path, typer.Option("--map", help="ROS map_server YAML file.")]
+RadiusOption = Annotated[float, typer.Option("--robot-radius", help="Robot radius [m].")]
+WidthOption = Annotated[float | None, typer.Option(
+    "--coverage-width", help="Coverage width [m]; default 2 x robot radius.")]
+RuleOption = Annotated[str, typer.Option(help=f"Next-cell rule: {', '.join(RULES)}.")]
+
+
+@app.command()
+def plan(
+    map_path: MapOption = DEFAULT_MAP,
+    robot_radius: RadiusOption = 0.15,
+    coverage_width: WidthOption = None,
+    start: Annotated[str, typer.Option(help="'corner', 'center' or 'x,y' [m].")] = "center",
+    rule: RuleOption = "zigzag",
+    out_dir: Annotated[Path | None, typer.Option(
+        "--out", help="Run record directory; default runs/plan-<time>.")] = None,
+    completion: Annotated[bool, typer.Option(
+        help="Add detours to floor the cell plan misses.")] = True,
+) -> None:
+    """Plan one robot's complete coverage of a map and write the run record."""
+    robot = robot_spec(robot_radius, coverage_width)
+    check_rule(rule)
+    start_value = guarded(lambda: parse_start(start))
+    params = BinnParams()
+    if out_dir is None:
+        out_dir = Path("runs") / f"plan-{datetime.now():%Y%m%d-%H%M%S}"
+    with err.status(f"planning {map_path.name} ..."):
+        result = guarded(lambda: plan_map(map_path, robot, start_value, rule, params,
+                                          completion))
+    guarded(lambda: write_plan_record(out_dir, map_path, result, params))
+    table = Table(title=f"{map_path.name}: {rule} from {start}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, value in result.metrics.items():
+        table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    out.print(table)
+    out.print(f"run record: {out_dir}")
+
+
+@app.command("bench-plan")
+def bench_plan(
+    directory: Annotated[Path, typer.Argument(help="Folder searched for map YAML files.")],
+    robot_radius: RadiusOption = 0.15,
+    coverage_width: WidthOption = None,
+    rules: Annotated[str, typer.Option(help="Comma-separated rules.")] = ",".join(RULES),
+    starts: Annotated[str, typer.Option(help="Comma-separated starts.")] = "corner,center",
+    output: Annotated[Path | None, typer.Option(
+        "--output", help="Also write the markdown table to this file.")] = None,
+) -> None:
+    """Plan every map under DIRECTORY from each start with each rule; print a markdown table."""
+    robot = robot_spec(robot_radius, coverage_width)
+    rule_list = [check_rule(r.strip()) for r in rules.split(",") if r.strip()]
+    start_list = [s.strip() for s in starts.split(",") if s.strip()]
+    for s in start_list:
+        guarded(lambda s=s: parse_start(s))
+    if not directory.is_dir():
+        fail(f"{directory}: not a directory")
+    maps = find_maps(directory)
+    if not maps:
+        fail(f"{directory}: no map YAML files found")
+    rows: list[dict] = []
+    failures: list[str] = []
+    total = len(maps) * len(start_list) * len(rule_list)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err) as progress:
+        task = progress.add_task("bench-plan", total=total)
+        for map_path in maps:
+            for start in start_list:
+                progress.update(task, description=f"{map_path.stem} {start}")
+                t0 = time.perf_counter()
+                try:
+                    fl = prepare_floor(load_map(map_path), robot, parse_start(start))
+                except (MapError, ValueError) as exc:
+                    failures.append(str(exc))
+                    progress.advance(task, len(rule_list))
+                    continue
+                setup_s = time.perf_counter() - t0
+                for rule in rule_list:
+                    result = plan_on_floor(fl, rule, BinnParams(), True, setup_s)
+                    rows.append(bench_row(map_path.stem, start, rule, result))
+                    progress.advance(task)
+    table = markdown_table(rows)
+    out.print(table, markup=False, highlight=False, soft_wrap=True)
+    if output is not None:
+        output.write_text(table + "\n")
+    for message in failures:
+        err.print(f"[yellow]skipped:[/] {message}", highlight=False, soft_wrap=True)
+
+
+def main() -> None:
+    try:
+        app()
+    except KeyboardInterrupt:
+        err.print("interrupted")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
