@@ -113,25 +113,35 @@ def activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
     return out
 
 
-def local_activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
-                        centre: tuple[int, int], half: int | None = None) -> None:
-    """Exact shunting step of the window of half size ``half`` around ``centre``, in place.
+@numba.njit(cache=True)
+def local_step_inplace(x, inputs, r, c, half, A, B, D, mu, dt):
+    """Exact shunting step of the window of half size ``half`` around (r, c), in place.
 
-    Cells outside the window keep their activity; this is what the robot needs to
-    choose its next cell, at a cost independent of the map size.
+    The window is stepped as a Jacobi update that sees its true neighbours (a one-cell
+    border is read, not written); cells outside the window keep their activity.
     """
-    half = params.window if half is None else half
     h, w = x.shape
-    r0, r1 = max(centre[0] - half, 0), min(centre[0] + half + 1, h)
-    c0, c1 = max(centre[1] - half, 0), min(centre[1] + half + 1, w)
-    # Update a padded sub-lattice so the window sees its true neighbours.
+    r0, r1 = max(r - half, 0), min(r + half + 1, h)
+    c0, c1 = max(c - half, 0), min(c + half + 1, w)
     pr0, pr1 = max(r0 - 1, 0), min(r1 + 1, h)
     pc0, pc1 = max(c0 - 1, 0), min(c1 + 1, w)
-    sub = x[pr0:pr1, pc0:pc1]
-    sub_out = sub.copy()
-    shunting_step_window(sub, inputs[pr0:pr1, pc0:pc1], sub_out, params.A, params.B, params.D,
-                   params.mu, params.dt, r0 - pr0, r1 - pr0, c0 - pc0, c1 - pc0)
-    x[r0:r1, c0:c1] = sub_out[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
+    sub = x[pr0:pr1, pc0:pc1].copy()
+    out = sub.copy()
+    shunting_step_window(sub, inputs[pr0:pr1, pc0:pc1], out, A, B, D, mu, dt,
+                         r0 - pr0, r1 - pr0, c0 - pc0, c1 - pc0)
+    x[r0:r1, c0:c1] = out[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
+
+
+def local_activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
+                        centre: tuple[int, int], half: int | None = None) -> None:
+    """Exact shunting step of the window around ``centre``, in place.
+
+    This is what the robot needs to choose its next cell, at a cost independent of
+    the map size.
+    """
+    half = params.window if half is None else half
+    local_step_inplace(x, inputs, int(centre[0]), int(centre[1]), half, params.A, params.B,
+                       params.D, params.mu, params.dt)
 
 
 def equilibrium_activity(inputs_value: float, lateral: float, params: BinnParams) -> float:

@@ -37,7 +37,7 @@ import numpy as np
 
 from fleet.coverage_grid import CoverageGrid
 from fleet.geometry import shortcut_polyline
-from robot_agent.binn import BinnParams, activity_step, external_input, shunting_step_window
+from robot_agent.binn import BinnParams, activity_step, external_input, local_step_inplace
 
 RULES = ("zigzag", "yang-luo", "heuristic")
 DIRECTION_ANGLES = np.arange(8) * (np.pi / 4)  # E=0, NE=pi/4, N=pi/2, ... (rows grow down)
@@ -225,17 +225,7 @@ def _advance(blocks, activity, inputs, covered, memory, nxt, A, B, D, mu, dt, wi
     if not covered[nxt]:
         covered[nxt] = True
         inputs[r, c] = 0.0
-    # Local exact shunting step around the robot (Jacobi over a padded window).
-    h, w = activity.shape
-    r0, r1 = max(r - window, 0), min(r + window + 1, h)
-    c0, c1 = max(c - window, 0), min(c + window + 1, w)
-    pr0, pr1 = max(r0 - 1, 0), min(r1 + 1, h)
-    pc0, pc1 = max(c0 - 1, 0), min(c1 + 1, w)
-    sub = activity[pr0:pr1, pc0:pc1].copy()
-    out = sub.copy()
-    shunting_step_window(sub, inputs[pr0:pr1, pc0:pc1], out, A, B, D, mu, dt,
-                   r0 - pr0, r1 - pr0, c0 - pc0, c1 - pc0)
-    activity[r0:r1, c0:c1] = out[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
+    local_step_inplace(activity, inputs, r, c, window, A, B, D, mu, dt)
 
 
 @numba.njit(cache=True)
