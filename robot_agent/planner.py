@@ -9,13 +9,18 @@ rules:
 * ``heuristic`` (Lin 2019): the first uncovered neighbour in the fixed order
   left > bottom > top > right > right-bottom > right-top (then left-bottom, left-top,
   an extension so that these two never force an escape).
-* ``zigzag`` (this project's default): boustrophedon lanes along a sweep axis.  The
-  score of a neighbour is a direction preference (continue the lane > shift to the
+* ``zigzag`` (this project's default): boustrophedon lanes along a sweep axis,
+  boundary first.  The score of an uncovered neighbour j is
+
+      s_j = p(k) + x_j + b * n_j + q * [j has no other uncovered neighbour]
+
+  with p(k) the preference of the move direction k (continue the lane > shift to the
   next lane in the current shift direction > reverse the lane > shift back >
-  diagonal) plus the BINN activity x_j as tie-breaker, plus a large bonus for a
-  neighbour that would otherwise be stranded (no other uncovered neighbour), a
-  boundary-first choice that avoids later escapes to single cells.  After a lane
-  shift the lane direction reverses, which makes the zig-zag.
+  diagonal), the BINN activity x_j as tie-breaker, n_j the number of j's edge sides
+  that are wall, covered or a peer (the frontier: cells there are taken before they
+  become isolated islands that need an escape later), and q a bonus for a cell that
+  would otherwise be stranded.  A shift at the end of a lane reverses the lane
+  direction, which makes the zig-zag.  Weights: ``ZigzagWeights``.
 
 Deadlock (no uncovered neighbour): the BINN landscape is the log-domain image of the
 geodesic distance to the uncovered cells, but it underflows far from them, so the
@@ -44,15 +49,36 @@ DIRECTION_ANGLES = np.arange(8) * (np.pi / 4)  # E=0, NE=pi/4, N=pi/2, ... (rows
 E, NE, N, NW, W, SW, S, SE = range(8)
 LIN_2019_ORDER = (W, S, N, E, SE, NE, SW, NW)
 
-# zigzag direction preferences (see module docstring); activity x_j < 1 breaks ties.
-LANE_CONTINUE = 4.0
-LANE_SHIFT = 3.0
-LANE_REVERSE = 2.0
-LANE_SHIFT_BACK = 1.5
-DIAGONAL = 1.0
-STRANDED_BONUS = 4.0
-BOUNDARY_WEIGHT = 3.0
-BOUNDARY_DIRS = (E, N, W, S)
+
+
+@dataclass(frozen=True)
+class ZigzagWeights:
+    """Scores of the ``zigzag`` rule; the BINN activity x_j (< 1) breaks ties.
+
+    Attributes:
+        lane_continue: move on along the current lane.
+        lane_shift: step to the next lane in the current shift direction.
+        lane_reverse: move along the lane axis against the lane direction.
+        lane_shift_back: step to the next lane against the shift direction.
+        diagonal: any diagonal move.
+        boundary: per side of the candidate (E, N, W, S; not the robot's own cell) that
+            is wall, covered or a peer: keeps the sweep on the frontier of uncovered cells.
+        stranded: bonus for a candidate with no other uncovered neighbour, which would
+            otherwise be left for a later escape.
+    """
+
+    lane_continue: float = 4.0
+    lane_shift: float = 3.0
+    lane_reverse: float = 2.0
+    lane_shift_back: float = 1.5
+    diagonal: float = -2.0
+    boundary: float = 3.0
+    stranded: float = 4.0
+
+    def as_array(self, c: float) -> np.ndarray:
+        """[c, lane_continue, ..., stranded] for the compiled rules."""
+        return np.array([c, self.lane_continue, self.lane_shift, self.lane_reverse,
+                         self.lane_shift_back, self.diagonal, self.boundary, self.stranded])
 
 
 @dataclass
@@ -140,7 +166,6 @@ RULE_IDS = {"zigzag": 0, "yang-luo": 1, "heuristic": 2}
 _ZIGZAG, _YANG_LUO, _HEURISTIC = 0, 1, 2
 _LIN_ORDER = np.array(LIN_2019_ORDER, dtype=np.int64)
 _ALL_DIRS = np.arange(8, dtype=np.int64)
-_BOUNDARY_DIRS = np.array(BOUNDARY_DIRS, dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -153,16 +178,16 @@ def _turn_term(heading, k):
 
 
 @numba.njit(cache=True)
-def _zigzag_preference(lane, shift, k):
+def _zigzag_preference(lane, shift, k, weights):
     if k == lane:
-        return LANE_CONTINUE
+        return weights[1]
     if k == shift:
-        return LANE_SHIFT
+        return weights[2]
     if k == (lane + 4) % 8:
-        return LANE_REVERSE
+        return weights[3]
     if k == (shift + 4) % 8:
-        return LANE_SHIFT_BACK
-    return DIAGONAL
+        return weights[4]
+    return weights[5]
 
 
 @numba.njit(cache=True)
@@ -177,7 +202,21 @@ def _uncovered_around(neighbours, covered, blocked, j, own, dirs):
 
 
 @numba.njit(cache=True)
-def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, c):
+def _boundary_count(neighbours, covered, blocked, j, own):
+    """Edge sides (E, N, W, S) of cell j that are wall, covered or a peer; the robot's own
+    cell is not counted, so every candidate is judged by the frontier it would follow."""
+    count = 0
+    for d in range(0, 8, 2):
+        m = neighbours[j, d]
+        if m == own:
+            continue
+        if m < 0 or covered[m] or blocked[m]:
+            count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, weights):
     cell, heading, lane, shift = memory[0], memory[1], memory[2], memory[3]
     best = -1
     best_score = -np.inf
@@ -190,13 +229,12 @@ def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, c):
             return j  # the first uncovered neighbour in Lin's order
         x_j = activity[blocks[j, 0], blocks[j, 1]]
         if rule == _YANG_LUO:
-            score = x_j + c * _turn_term(heading, k)
+            score = x_j + weights[0] * _turn_term(heading, k)
         else:
-            free = _uncovered_around(neighbours, covered, blocked, j, cell, _BOUNDARY_DIRS)
-            score = _zigzag_preference(lane, shift, k) + x_j
-            score += BOUNDARY_WEIGHT * (_BOUNDARY_DIRS.shape[0] - free)
+            score = _zigzag_preference(lane, shift, k, weights) + x_j
+            score += weights[6] * _boundary_count(neighbours, covered, blocked, j, cell)
             if _uncovered_around(neighbours, covered, blocked, j, cell, _ALL_DIRS) == 0:
-                score += STRANDED_BONUS
+                score += weights[7]
         if score > best_score:
             best = j
             best_score = score
@@ -217,8 +255,10 @@ def _advance(blocks, activity, inputs, covered, memory, nxt, A, B, D, mu, dt, wi
     if k == lane or k == (lane + 4) % 8:
         memory[2] = k
     elif k == shift or k == (shift + 4) % 8:
+        previous = memory[1]
         memory[3] = k
-        memory[2] = (lane + 4) % 8  # a lane shift reverses the lane: the zig-zag
+        if previous == lane or previous == (lane + 4) % 8:
+            memory[2] = (lane + 4) % 8  # a shift at a lane's end reverses it: the zig-zag
     memory[1] = k
     memory[0] = nxt
     r, c = blocks[nxt, 0], blocks[nxt, 1]
@@ -271,13 +311,13 @@ def _escape(indptr, indices, lengths, covered, blocked, source):
 
 
 @numba.njit(cache=True)
-def _plan_loop(neighbours, blocks, activity, inputs, covered, blocked, memory, rule, c,
+def _plan_loop(neighbours, blocks, activity, inputs, covered, blocked, memory, rule, weights,
                A, B, D, mu, dt, window, indptr, indices, lengths):
     cells = [memory[0]]
     span_from = [0]
     span_to = [0]
     while True:
-        nxt = _choose(neighbours, blocks, activity, covered, blocked, memory, rule, c)
+        nxt = _choose(neighbours, blocks, activity, covered, blocked, memory, rule, weights)
         if nxt >= 0:
             _advance(blocks, activity, inputs, covered, memory, nxt, A, B, D, mu, dt, window)
             cells.append(nxt)
@@ -309,10 +349,12 @@ def _store(state: PlannerState, memory: np.ndarray) -> None:
 
 
 def choose_next(grid: CoverageGrid, state: PlannerState, rule: str, params: BinnParams,
-                peer_cells: Iterable[int] = ()) -> int:
+                peer_cells: Iterable[int] = (), weights: ZigzagWeights | None = None) -> int:
     """The neighbour cell to enter next by ``rule``, or -1 when no neighbour is uncovered."""
+    weights = ZigzagWeights() if weights is None else weights
     return int(_choose(grid.neighbours, grid.blocks, state.activity, state.covered,
-                       _peer_mask(grid, peer_cells), _memory(state), RULE_IDS[rule], params.c))
+                       _peer_mask(grid, peer_cells), _memory(state), RULE_IDS[rule],
+                       weights.as_array(params.c)))
 
 
 def advance(grid: CoverageGrid, state: PlannerState, nxt: int, params: BinnParams,
@@ -333,8 +375,10 @@ def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarra
 
 def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
                   params: BinnParams | None = None, peer_cells: Iterable[int] = (),
-                  lane_axis: int | None = None) -> CoveragePlan:
+                  lane_axis: int | None = None,
+                  weights: ZigzagWeights | None = None) -> CoveragePlan:
     """Plan until every reachable cell is covered (or only peer-blocked cells remain)."""
+    weights = ZigzagWeights() if weights is None else weights
     if rule not in RULES:
         raise ValueError(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
     params = BinnParams() if params is None else params
@@ -345,7 +389,8 @@ def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
     memory = _memory(state)
     cells, span_from, span_to = _plan_loop(
         grid.neighbours, grid.blocks, state.activity, inputs, state.covered,
-        _peer_mask(grid, peers), memory, RULE_IDS[rule], params.c, params.A, params.B,
+        _peer_mask(grid, peers), memory, RULE_IDS[rule], weights.as_array(params.c),
+        params.A, params.B,
         params.D, params.mu, params.dt, params.window, *grid.graph_csr())
     _store(state, memory)
     spans = [(int(a), int(b)) for a, b in zip(span_from, span_to, strict=True)]
