@@ -17,6 +17,7 @@ from rich.table import Table
 from fleet.floor import prepare_floor
 from fleet.footprint import RobotSpec
 from fleet.maps import MapError, load_map
+from fleet.offline_plan import warm_up
 from fleet.plan_run import (
     DEFAULT_MAP,
     bench_row,
@@ -121,6 +122,7 @@ def bench_plan(
     maps = find_maps(directory)
     if not maps:
         fail(f"{directory}: no map YAML files found")
+    warm_up()
     rows: list[dict] = []
     failures: list[str] = []
     total = len(maps) * len(start_list) * len(rule_list)

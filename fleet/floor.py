@@ -33,7 +33,7 @@ class Floor:
         blocked_padded: non-free mask padded by one blocked pixel (outside the image).
         feasible: bool (H, W) collision-free robot centres (pixel centres).
         reachable: bool (H, W) feasible centres connected to the start.
-        floor: bool (H, W) reachable floor (free pixels within w/2 of a reachable centre).
+        floor: bool (H, W) reachable floor (see ``fleet.footprint``).
         start_px: (row, col) start pixel.
         cell_px: coverage cell edge [px].
     """

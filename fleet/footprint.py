@@ -12,8 +12,15 @@ arc of radius ``r_px``), so every move between 8-adjacent feasible centres is
 collision-free too.
 
 The *reachable floor* is the set of free pixels whose centre lies within ``w / 2``
-of a feasible centre connected (8-adjacency) to the start: the floor that the
-footprint can sweep at all.  Coverage percentages are measured on it.
+(inclusive) of a feasible centre connected (8-adjacency) to the start: the floor that
+the footprint can sweep at all.  Coverage percentages are measured on it.
+
+A floor pixel counts as *swept* only when its centre lies within the coverage radius
+``w / 2 - COVERAGE_TOLERANCE_M`` of the path.  Pixel centres lie on a lattice, so many
+lie exactly ``w / 2`` from a robot centre; whether such a pixel counts would hinge on
+rounding the trajectory and on how it is sampled.  The tolerance makes the swept set
+one that every reasonable recomputation (a band or disks at trajectory points, ``<``
+or ``<=``) also counts, and the planner is built to sweep the floor that way.
 """
 
 from __future__ import annotations
@@ -117,6 +124,14 @@ def feasible_centres(occ: OccupancyMap, radius_m: float) -> np.ndarray:
     return feasible
 
 
+COVERAGE_TOLERANCE_M = 0.0015
+
+
+def coverage_radius_px(width_m: float, resolution_m: float) -> float:
+    """Radius [px] within which a pixel centre counts as swept: w/2 - tolerance."""
+    return (width_m / 2 - COVERAGE_TOLERANCE_M) / resolution_m
+
+
 EIGHT = np.ones((3, 3), dtype=bool)
 
 
@@ -140,7 +155,7 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
 
 
 def reachable_floor(occ: OccupancyMap, reachable: np.ndarray, width_m: float) -> np.ndarray:
-    """Free pixels whose centre lies within w/2 of a reachable robot centre."""
+    """Free pixels whose centre lies within w/2 (inclusive) of a reachable centre."""
     dist_px = ndimage.distance_transform_edt(~reachable)
     return occ.free & (dist_px * occ.resolution_m <= width_m / 2 + 1e-9)
 

@@ -4,7 +4,9 @@ All of them can be recomputed from the map and a trajectory alone:
 
 * ``coverage_pct``: share of the reachable floor (``fleet.footprint``) swept by the
   coverage disk of diameter w along the path: a floor pixel counts as swept when its
-  centre lies within w/2 of the polyline through the trajectory points [%].
+  centre lies within the coverage radius (w/2 less 1.5 mm, see
+  ``fleet.footprint.coverage_radius_px``) of the polyline through the trajectory
+  points [%].
 * ``cell_coverage_pct``: share of the reachable coverage cells whose anchor the
   robot visited [%].
 * ``path_length_m``: summed length of the trajectory's straight segments [m].
@@ -23,6 +25,8 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+
+from fleet.footprint import coverage_radius_px
 
 TURN_THRESHOLD_RAD = np.deg2rad(1.0)
 
@@ -113,7 +117,7 @@ def coverage_metrics(
         width_m: coverage width w [m].
         points_xy: the same path in map-frame metres (for turns).
     """
-    swept = swept_mask(floor.shape, points_px, width_m / 2 / resolution_m) & floor
+    swept = swept_mask(floor.shape, points_px, coverage_radius_px(width_m, resolution_m)) & floor
     covered_m2 = float(swept.sum()) * resolution_m**2
     length_m = path_length(points_px) * resolution_m
     turns, rotation = turns_and_rotation(points_xy)

@@ -17,6 +17,7 @@ import numpy as np
 
 from fleet.coverage_grid import CoverageGrid
 from fleet.floor import Floor, coverage_grid
+from fleet.footprint import coverage_radius_px
 from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
@@ -24,8 +25,10 @@ from robot_agent.binn import BinnParams
 from robot_agent.completion import complete_floor
 from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
-# Completion adds a visit point only where it sweeps at least this share of a cell.
-MIN_GAIN_CELLS = 0.1
+# Completion adds a visit point only where it sweeps at least this share of a cell, and
+# only when the new floor is at least MIN_YIELD x the band its detour adds.
+MIN_GAIN_CELLS = 0.05
+MIN_YIELD = 0.3
 ZIGZAG_TRIES = (((0.0, 0.0), E), ((0.0, 0.0), S), ((0.5, 0.5), E), ((0.5, 0.5), S))
 
 
@@ -72,7 +75,7 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
     best: OfflinePlan | None = None
     best_cost = np.inf
     grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
-    cover_px = fl.robot.width_m / 2 / fl.occ.resolution_m
+    cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     min_gain_px = MIN_GAIN_CELLS * fl.cell_px**2
     for shift, axis in options:
         if shift not in grids:
@@ -84,7 +87,8 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
         added = 0
         if completion:
             path, added = complete_floor(path, fl.floor, fl.reachable, fl.blocked_padded,
-                                         fl.clear_radius_px, cover_px, min_gain_px)
+                                         fl.clear_radius_px, cover_px, min_gain_px,
+                                         MIN_YIELD)
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0
         if cost < best_cost:
             best_cost = cost
@@ -94,6 +98,25 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
     assert best is not None
     best.planning_s = time.perf_counter() - t0
     return best
+
+
+def warm_up() -> None:
+    """Compile the planner's numba kernels on a tiny room, so that timings measure planning.
+
+    Compiled code is cached on disk (numba ``cache=True``); later calls cost milliseconds.
+    """
+    from fleet.floor import prepare_floor
+    from fleet.footprint import RobotSpec
+    from fleet.maps import FREE, OCCUPIED, OccupancyMap
+
+    classes = np.full((24, 30), FREE, dtype=np.int8)
+    classes[[0, -1], :] = OCCUPIED
+    classes[:, [0, -1]] = OCCUPIED
+    classes[8:16, 14] = OCCUPIED
+    fl = prepare_floor(OccupancyMap(classes, 0.05, (0.0, 0.0, 0.0)), RobotSpec(0.1), "corner")
+    for rule in ("zigzag", "yang-luo", "heuristic"):
+        plan = plan_offline(fl, rule, tries=1)
+        plan_metrics(fl, plan, trajectory_of(fl, plan))
 
 
 def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from fleet.floor import Floor, prepare_floor
-from fleet.footprint import RobotSpec
+from fleet.footprint import RobotSpec, coverage_radius_px
 from fleet.maps import load_map
 from fleet.metrics import swept_mask
-from fleet.offline_plan import OfflinePlan, plan_metrics, plan_offline, trajectory_of
+from fleet.offline_plan import OfflinePlan, plan_metrics, plan_offline, trajectory_of, warm_up
 from fleet.render import coverage_picture, save_picture
 from fleet.run_record import write_run_json, write_trajectories
 from robot_agent.binn import BinnParams
@@ -51,6 +51,7 @@ def plan_map(map_path: Path, robot: RobotSpec, start: str | tuple[float, float],
              rule: str = "zigzag", params: BinnParams | None = None,
              completion: bool = True) -> PlanResult:
     """Load a map, plan one robot's coverage and measure it."""
+    warm_up()
     t0 = time.perf_counter()
     fl = prepare_floor(load_map(map_path), robot, start)
     return plan_on_floor(fl, rule, params, completion, time.perf_counter() - t0)
@@ -97,7 +98,8 @@ def write_plan_record(out: Path, map_path: Path, result: PlanResult,
     write_trajectories(out / "trajectories.csv", {ROBOT_ID: result.trajectory})
     rows, cols = fl.occ.world_to_pixel(result.trajectory[:, 1], result.trajectory[:, 2])
     path_px = np.column_stack([rows, cols])
-    swept = swept_mask(fl.occ.shape, path_px, fl.robot.width_m / 2 / fl.occ.resolution_m)
+    swept = swept_mask(fl.occ.shape, path_px,
+                       coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m))
     save_picture(coverage_picture(fl.occ, fl.floor, swept, [path_px]), out / "coverage.png")
 
 

@@ -6,9 +6,13 @@ reaches it (the loss that left the reference study at 56-82 % of real floors).
 This step finds that floor on the fine map and adds visit points for it:
 
 1. missed = reachable floor - floor swept by the path.
-2. Greedy set cover with lazy gains: the reachable robot centre whose coverage disk
-   (radius w/2) holds the most missed pixels is chosen, its disk counts as swept, and
-   so on while a choice still gains at least ``min_gain_m2`` of floor.
+2. Greedy set cover with lazy gains: the robot centre whose coverage disk holds the
+   most missed pixels is chosen, its disk counts as swept, and so on while a choice
+   still gains at least ``min_gain_px`` pixels.  Candidates are the reachable pixel
+   centres and, for the reachable pixels on the edge of the reachable area, the same
+   centres pushed towards the nearest wall as far as the footprint stays clear: the
+   row of floor next to a wall lies exactly w/2 from the nearest lattice centre and is
+   swept for sure only from such an off-lattice centre.
 3. Each visit point is inserted into the path segment where it lengthens the path
    least (cheapest insertion), in order along the segment, so a point at a lane's end
    becomes a swing into the corner on the way to the next lane.  An insertion is kept
@@ -19,7 +23,9 @@ from __future__ import annotations
 
 import heapq
 
+import numba
 import numpy as np
+from scipy import ndimage
 from scipy.signal import fftconvolve
 from scipy.spatial import cKDTree
 
@@ -35,41 +41,130 @@ def disk_offsets(radius_px: float) -> tuple[np.ndarray, np.ndarray]:
     return di[inside], dj[inside]
 
 
+@numba.njit(cache=True)
+def _disk_count(missed, pr, pc, radius, clear):
+    """Missed pixels whose centre lies within ``radius`` of (pr, pc); cleared if ``clear``."""
+    h, w = missed.shape
+    r2 = radius * radius + 1e-9
+    i0 = max(int(np.floor(pr - radius)), 0)
+    i1 = min(int(np.ceil(pr + radius)), h - 1)
+    j0 = max(int(np.floor(pc - radius)), 0)
+    j1 = min(int(np.ceil(pc + radius)), w - 1)
+    count = 0
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            if missed[i, j]:
+                d2 = (i + 0.5 - pr) ** 2 + (j + 0.5 - pc) ** 2
+                if d2 <= r2:
+                    count += 1
+                    if clear:
+                        missed[i, j] = False
+    return count
+
+
+@numba.njit(cache=True)
+def _lazy_greedy(missed, points, gains, radius, min_gain):
+    """Greedy set cover with lazy gain updates; returns chosen indices and their gains."""
+    heap = [(-gains[0], 0)]
+    heap.pop()
+    for k in range(points.shape[0]):
+        if gains[k] >= min_gain:
+            heap.append((-gains[k], k))
+    heapq.heapify(heap)
+    chosen = []
+    chosen_gain = []
+    while len(heap) > 0:
+        neg, k = heapq.heappop(heap)
+        current = float(_disk_count(missed, points[k, 0], points[k, 1], radius, False))
+        if current < min_gain:
+            continue
+        if current < -neg:
+            heapq.heappush(heap, (-current, k))
+            continue
+        _disk_count(missed, points[k, 0], points[k, 1], radius, True)
+        chosen.append(k)
+        chosen_gain.append(current)
+    return np.array(chosen, dtype=np.int64), np.array(chosen_gain)
+
+
+@numba.njit(cache=True)
+def _push(blocked_padded, points, dirs, radius, max_step):
+    """Move each point along its direction as far as a clear straight move allows."""
+    out = points.copy()
+    for k in range(points.shape[0]):
+        lo, hi = 0.0, max_step
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            qr = points[k, 0] + mid * dirs[k, 0]
+            qc = points[k, 1] + mid * dirs[k, 1]
+            if segment_is_clear(blocked_padded, points[k, 0], points[k, 1], qr, qc, radius):
+                lo = mid
+            else:
+                hi = mid
+        out[k, 0] = points[k, 0] + lo * dirs[k, 0]
+        out[k, 1] = points[k, 1] + lo * dirs[k, 1]
+    return out
+
+
+def wall_hugging_points(reachable: np.ndarray, blocked_padded: np.ndarray,
+                        clear_radius_px: float) -> np.ndarray:
+    """Robot centres between the pixel lattice and the walls, (K, 2) in pixel units.
+
+    Each reachable pixel on the edge of the reachable area is pushed towards its nearest
+    blocked pixel as far as the footprint stays clear (at most one pixel): these centres
+    sweep the row of floor next to a wall that lattice centres only touch at w/2.
+    """
+    edge = reachable & ~ndimage.binary_erosion(reachable, structure=np.ones((3, 3)))
+    rows, cols = np.nonzero(edge)
+    if rows.size == 0:
+        return np.zeros((0, 2))
+    _, (ir, ic) = ndimage.distance_transform_edt(~blocked_padded, return_indices=True)
+    near = np.stack([ir[rows + 1, cols + 1] - 1, ic[rows + 1, cols + 1] - 1], axis=1)
+    start = np.stack([rows, cols], axis=1) + 0.5
+    direction = near + 0.5 - start
+    direction /= np.maximum(np.hypot(*direction.T), 1e-12)[:, None]
+    return _push(blocked_padded, start, direction, clear_radius_px, 1.0)
+
+
 def choose_visit_points(missed: np.ndarray, reachable: np.ndarray, radius_px: float,
-                        min_gain_px: float) -> list[tuple[int, int]]:
-    """Greedy set cover of ``missed`` pixels by coverage disks at reachable pixel centres."""
+                        min_gain_px: float,
+                        extra_points: np.ndarray | None = None) -> np.ndarray:
+    """Greedy set cover of ``missed`` pixels by coverage disks of ``radius_px``.
+
+    Candidates are the reachable pixel centres plus ``extra_points`` (K, 2) [px].
+    Returns (row, col, gain [px]) rows, in the order chosen.
+    """
     if not missed.any():
-        return []
+        return np.zeros((0, 3))
     di, dj = disk_offsets(radius_px)
     reach = int(np.floor(radius_px))
     kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
     kernel[di + reach, dj + reach] = 1.0
-    gain = np.rint(fftconvolve(missed.astype(np.float64), kernel, mode="same"))
-    gain[~reachable] = 0
-    rows, cols = np.nonzero(gain >= min_gain_px)
-    heap = [(-gain[r, c], int(r), int(c)) for r, c in zip(rows, cols, strict=True)]
-    heapq.heapify(heap)
-    missed = missed.copy()
-    h, w = missed.shape
-    chosen = []
-    while heap:
-        neg, r, c = heapq.heappop(heap)
-        rr, cc = r + di, c + dj
-        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-        current = int(missed[rr[ok], cc[ok]].sum())
-        if current < min_gain_px:
-            continue
-        if current < -neg:
-            heapq.heappush(heap, (-current, r, c))
-            continue
-        chosen.append((r, c))
-        missed[rr[ok], cc[ok]] = False
-    return chosen
+    lattice_gain = np.rint(fftconvolve(missed.astype(np.float64), kernel, mode="same"))
+    lattice_gain[~reachable] = 0
+    rows, cols = np.nonzero(lattice_gain >= min_gain_px)
+    points = np.stack([rows, cols], axis=1) + 0.5
+    gains = lattice_gain[rows, cols]
+    if extra_points is not None and len(extra_points):
+        extra_gain = np.array([_disk_count(missed, p[0], p[1], radius_px, False)
+                               for p in extra_points], dtype=np.float64)
+        points = np.concatenate([points, extra_points])
+        gains = np.concatenate([gains, extra_gain])
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    chosen, chosen_gain = _lazy_greedy(missed.copy(), np.ascontiguousarray(points),
+                                       gains.astype(np.float64), radius_px, float(min_gain_px))
+    return np.column_stack([points[chosen], chosen_gain]) if len(chosen) else np.zeros((0, 3))
 
 
 def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarray,
-                  radius_px: float, candidates: int = 8) -> np.ndarray:
-    """Insert visit points (pixel units) into the polyline by cheapest collision-free insertion."""
+                  radius_px: float, candidates: int = 8,
+                  worth: np.ndarray | None = None) -> np.ndarray:
+    """Insert visit points (pixel units) into the polyline by cheapest collision-free insertion.
+
+    With ``worth`` (one value [px] per visit), a visit is dropped when its insertion
+    would lengthen the path by more than that.
+    """
     if len(visits) == 0 or len(path) < 2:
         return path
     k = min(candidates, len(path))
@@ -81,7 +176,11 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
     q = visits[:, None, :]
     cost = (np.hypot(*(q - a).transpose(2, 0, 1)) + np.hypot(*(b - q).transpose(2, 0, 1))
             - np.hypot(*(b - a).transpose(2, 0, 1)))
-    best = seg[np.arange(len(visits)), np.argmin(cost, axis=1)]
+    pick = np.argmin(cost, axis=1)
+    best = seg[np.arange(len(visits)), pick]
+    if worth is not None:
+        keep = cost[np.arange(len(visits)), pick] <= worth
+        visits, best = visits[keep], best[keep]
     ab = path[best + 1] - path[best]
     t = np.einsum("ij,ij->i", visits - path[best], ab) / np.maximum(
         np.einsum("ij,ij->i", ab, ab), 1e-12)
@@ -104,13 +203,19 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
 
 def complete_floor(path: np.ndarray, floor: np.ndarray, reachable: np.ndarray,
                    blocked_padded: np.ndarray, radius_px: float, cover_radius_px: float,
-                   min_gain_px: float) -> tuple[np.ndarray, int]:
-    """The path with detours to missed floor, and the number of visit points added."""
+                   min_gain_px: float, min_yield: float = 0.0) -> tuple[np.ndarray, int]:
+    """The path with detours to missed floor, and the number of visit points added.
+
+    ``radius_px`` is the footprint radius for move checks, ``cover_radius_px`` the
+    coverage radius.  ``min_yield`` drops a detour whose new floor is less than
+    min_yield x the band it adds (extra path length x coverage width).
+    """
     swept = swept_mask(floor.shape, path, cover_radius_px)
     missed = floor & ~swept
-    points = choose_visit_points(missed, reachable, cover_radius_px, min_gain_px)
-    if not points:
+    extra = wall_hugging_points(reachable, blocked_padded, radius_px)
+    chosen = choose_visit_points(missed, reachable, cover_radius_px, min_gain_px, extra)
+    if not len(chosen):
         return path, 0
-    visits = np.array(points, dtype=np.float64) + 0.5
-    new_path = insert_visits(path, visits, blocked_padded, radius_px)
+    worth = chosen[:, 2] / (min_yield * 2 * cover_radius_px) if min_yield > 0 else None
+    new_path = insert_visits(path, chosen[:, :2], blocked_padded, radius_px, worth=worth)
     return new_path, len(new_path) - len(path)

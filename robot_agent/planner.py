@@ -18,8 +18,9 @@ rules:
   next lane in the current shift direction > reverse the lane > shift back >
   diagonal), the BINN activity x_j as tie-breaker, n_j the number of j's edge sides
   that are wall, covered or a peer (the frontier: cells there are taken before they
-  become isolated islands that need an escape later), and q a bonus for a cell that
-  would otherwise be stranded.  A shift at the end of a lane reverses the lane
+  become isolated islands that need an escape later), q a bonus for a cell that
+  would otherwise be stranded, and a penalty for a cell whose entry would cut the
+  uncovered area in two.  A shift at the end of a lane reverses the lane
   direction, which makes the zig-zag.  Weights: ``ZigzagWeights``.
 
 Deadlock (no uncovered neighbour): the BINN landscape is the log-domain image of the
@@ -65,6 +66,8 @@ class ZigzagWeights:
             is wall, covered or a peer: keeps the sweep on the frontier of uncovered cells.
         stranded: bonus for a candidate with no other uncovered neighbour, which would
             otherwise be left for a later escape.
+        split: penalty per extra run of uncovered cells around a candidate (entering a
+            cell that has two separate uncovered sides cuts the uncovered area).
     """
 
     lane_continue: float = 4.0
@@ -74,11 +77,13 @@ class ZigzagWeights:
     diagonal: float = -2.0
     boundary: float = 3.0
     stranded: float = 4.0
+    split: float = 1.0
 
     def as_array(self, c: float) -> np.ndarray:
-        """[c, lane_continue, ..., stranded] for the compiled rules."""
+        """[c, lane_continue, ..., split] for the compiled rules."""
         return np.array([c, self.lane_continue, self.lane_shift, self.lane_reverse,
-                         self.lane_shift_back, self.diagonal, self.boundary, self.stranded])
+                         self.lane_shift_back, self.diagonal, self.boundary, self.stranded,
+                         self.split])
 
 
 @dataclass
@@ -216,6 +221,23 @@ def _boundary_count(neighbours, covered, blocked, j, own):
 
 
 @numba.njit(cache=True)
+def _uncovered_arcs(neighbours, covered, blocked, j, own):
+    """Separate runs of uncovered cells around cell j (its 8-ring, own cell excluded).
+
+    Two or more runs mean that entering j cuts the uncovered area locally."""
+    arcs = 0
+    last = neighbours[j, 7]
+    prev = last >= 0 and last != own and not covered[last] and not blocked[last]
+    for d in range(8):
+        m = neighbours[j, d]
+        cur = m >= 0 and m != own and not covered[m] and not blocked[m]
+        if cur and not prev:
+            arcs += 1
+        prev = cur
+    return arcs
+
+
+@numba.njit(cache=True)
 def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, weights):
     cell, heading, lane, shift = memory[0], memory[1], memory[2], memory[3]
     best = -1
@@ -235,6 +257,9 @@ def _choose(neighbours, blocks, activity, covered, blocked, memory, rule, weight
             score += weights[6] * _boundary_count(neighbours, covered, blocked, j, cell)
             if _uncovered_around(neighbours, covered, blocked, j, cell, _ALL_DIRS) == 0:
                 score += weights[7]
+            arcs = _uncovered_arcs(neighbours, covered, blocked, j, cell)
+            if arcs > 1:
+                score -= weights[8] * (arcs - 1)
         if score > best_score:
             best = j
             best_score = score

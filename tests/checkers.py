@@ -75,18 +75,18 @@ def feasible_mask(occ: OccupancyMap, radius_px: float) -> np.ndarray:
 
 
 def reachable_floor(occ: OccupancyMap, start_rc: tuple[float, float], radius_px: float,
-                    cover_px: float) -> np.ndarray:
+                    cover_px: float, strict: bool = False) -> np.ndarray:
     feasible = feasible_mask(occ, radius_px)
     labels, _ = ndimage.label(feasible, structure=np.ones((3, 3)))
     label = labels[int(start_rc[0]), int(start_rc[1])]
     assert label > 0, "the first trajectory point is not a collision-free pixel"
     reach = labels == label
     dist = ndimage.distance_transform_edt(~reach)
-    return occ.free & (dist <= cover_px + 1e-9)
+    return occ.free & ((dist < cover_px) if strict else (dist <= cover_px + 1e-9))
 
 
 def disk_union(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
-               cover_px: float) -> np.ndarray:
+               cover_px: float, strict: bool = False) -> np.ndarray:
     """Pixels whose centre lies within ``cover_px`` of some point."""
     mask = np.zeros(shape, dtype=bool)
     reach = math.ceil(cover_px) + 1
@@ -96,19 +96,24 @@ def disk_union(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
         for dj in range(-reach, reach + 1):
             i, j = base_r + di, base_c + dj
             ok = (i >= 0) & (i < shape[0]) & (j >= 0) & (j < shape[1])
-            near = (i + 0.5 - rows) ** 2 + (j + 0.5 - cols) ** 2 <= cover_px**2 + 1e-9
+            d2 = (i + 0.5 - rows) ** 2 + (j + 0.5 - cols) ** 2
+            near = d2 < cover_px**2 if strict else d2 <= cover_px**2 + 1e-9
             sel = ok & near
             mask[i[sel], j[sel]] = True
     return mask
 
 
-def recompute(occ: OccupancyMap, traj: np.ndarray, radius_m: float, width_m: float) -> dict:
-    """coverage_pct, path_length_m and collisions of one robot's trajectory rows."""
+def recompute(occ: OccupancyMap, traj: np.ndarray, radius_m: float, width_m: float,
+              strict: bool = False) -> dict:
+    """coverage_pct, path_length_m and collisions of one robot's trajectory rows.
+
+    The coverage radius is exactly w/2; ``strict`` counts distances < w/2 instead of <=.
+    """
     rows, cols = to_pixel(occ, traj[:, 1], traj[:, 2])
     radius_px = radius_m / occ.resolution_m
     cover_px = width_m / 2 / occ.resolution_m
-    floor = reachable_floor(occ, (rows[0], cols[0]), radius_px, cover_px)
-    swept = disk_union(occ.shape, rows, cols, cover_px)
+    floor = reachable_floor(occ, (rows[0], cols[0]), radius_px, cover_px, strict)
+    swept = disk_union(occ.shape, rows, cols, cover_px, strict)
     steps = np.hypot(np.diff(traj[:, 1]), np.diff(traj[:, 2]))
     return {
         "coverage_pct": 100.0 * (swept & floor).sum() / floor.sum(),
