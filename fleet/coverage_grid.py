@@ -111,7 +111,7 @@ def _segments_clear(blocked_padded, a, b, radius_px):
 
 def build_coverage_grid(
     reachable: np.ndarray,
-    floor: np.ndarray,
+    corner: tuple[float, float],
     blocked_padded: np.ndarray,
     cell_px: float,
     radius_px: float,
@@ -121,15 +121,14 @@ def build_coverage_grid(
 
     Args:
         reachable: bool (H, W) pixel centres the robot can reach.
-        floor: bool (H, W) reachable floor, used to place the lattice.
+        corner: (row, col) [px] of the reachable floor's top-left corner, where the
+            block lattice starts (before ``shift``).
         blocked_padded: non-free mask padded by one blocked pixel.
         cell_px: cell edge [px], normally coverage width / resolution.
         radius_px: robot radius [px] for move checks.
         shift: lattice offset as fractions of a cell (row, col), in [0, 1).
     """
-    floor_rows, floor_cols = np.nonzero(floor)
-    origin = np.array([float(floor_rows.min()), float(floor_cols.min())])
-    origin -= np.asarray(shift, dtype=float) * cell_px
+    origin = np.array(corner, dtype=float) - np.asarray(shift, dtype=float) * cell_px
     rows, cols = np.nonzero(reachable)
     blk_r = np.floor((rows + 0.5 - origin[0]) / cell_px).astype(np.int64)
     blk_c = np.floor((cols + 0.5 - origin[1]) / cell_px).astype(np.int64)

@@ -17,7 +17,6 @@ import numpy as np
 
 from fleet.coverage_grid import CoverageGrid
 from fleet.floor import Floor, coverage_grid
-from fleet.footprint import coverage_radius_px
 from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
@@ -34,7 +33,7 @@ ZIGZAG_TRIES = (((0.0, 0.0), E), ((0.0, 0.0), S), ((0.5, 0.5), E), ((0.5, 0.5), 
 
 @dataclass
 class OfflinePlan:
-    """The result of ``plan_offline`` (pixel units unless a name says otherwise)."""
+    """The result of ``plan_offline`` (lattice pixel units unless a name says otherwise)."""
 
     rule: str
     grid: CoverageGrid
@@ -61,8 +60,9 @@ def start_leg(fl: Floor, anchor: np.ndarray) -> np.ndarray:
 
 
 def _path_cost(fl: Floor, path_px: np.ndarray) -> float:
-    """Repeated floor plus missed floor share: lower is better."""
-    m = coverage_metrics(fl.floor, path_px, fl.occ.resolution_m, fl.robot.width_m, path_px)
+    """Repeated floor plus missed floor share of a lattice-px path: lower is better."""
+    m = coverage_metrics(fl.floor, path_px / fl.scale, fl.occ.resolution_m, fl.robot.width_m,
+                         path_px)
     return m["redundancy"] + (100.0 - m["coverage_pct"]) / 100.0
 
 
@@ -75,8 +75,7 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
     best: OfflinePlan | None = None
     best_cost = np.inf
     grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
-    cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
-    min_gain_px = MIN_GAIN_CELLS * fl.cell_px**2
+    min_gain_px = MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2
     for shift, axis in options:
         if shift not in grids:
             grids[shift] = coverage_grid(fl, shift)
@@ -87,8 +86,8 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
         added = 0
         if completion:
             path, added = complete_floor(path, fl.floor, fl.reachable, fl.blocked_padded,
-                                         fl.clear_radius_px, cover_px, min_gain_px,
-                                         MIN_YIELD)
+                                         fl.clear_radius_px, fl.cover_radius_map_px,
+                                         min_gain_px, MIN_YIELD, fl.scale)
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0
         if cost < best_cost:
             best_cost = cost
@@ -145,6 +144,6 @@ def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:
 
 def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
     """Timed (t, x, y, theta) trajectory of the plan in the map frame."""
-    x, y = fl.occ.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
+    x, y = fl.lattice.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
     return timed_trajectory(np.column_stack([x, y]), fl.robot.max_speed_mps,
                             fl.robot.max_turn_rate_rps)

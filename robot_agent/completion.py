@@ -26,7 +26,6 @@ import heapq
 import numba
 import numpy as np
 from scipy import ndimage
-from scipy.signal import fftconvolve
 from scipy.spatial import cKDTree
 
 from fleet.geometry import segment_is_clear
@@ -126,34 +125,27 @@ def wall_hugging_points(reachable: np.ndarray, blocked_padded: np.ndarray,
     return _push(blocked_padded, start, direction, clear_radius_px, 1.0)
 
 
-def choose_visit_points(missed: np.ndarray, reachable: np.ndarray, radius_px: float,
-                        min_gain_px: float,
-                        extra_points: np.ndarray | None = None) -> np.ndarray:
+@numba.njit(cache=True)
+def _disk_counts(missed, points, radius):
+    out = np.empty(points.shape[0])
+    for k in range(points.shape[0]):
+        out[k] = _disk_count(missed, points[k, 0], points[k, 1], radius, False)
+    return out
+
+
+def choose_visit_points(missed: np.ndarray, candidates: np.ndarray, radius_px: float,
+                        min_gain_px: float) -> np.ndarray:
     """Greedy set cover of ``missed`` pixels by coverage disks of ``radius_px``.
 
-    Candidates are the reachable pixel centres plus ``extra_points`` (K, 2) [px].
+    ``candidates`` (K, 2) are robot centres in the pixel units of ``missed``.
     Returns (row, col, gain [px]) rows, in the order chosen.
     """
-    if not missed.any():
+    if not missed.any() or len(candidates) == 0:
         return np.zeros((0, 3))
-    di, dj = disk_offsets(radius_px)
-    reach = int(np.floor(radius_px))
-    kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
-    kernel[di + reach, dj + reach] = 1.0
-    lattice_gain = np.rint(fftconvolve(missed.astype(np.float64), kernel, mode="same"))
-    lattice_gain[~reachable] = 0
-    rows, cols = np.nonzero(lattice_gain >= min_gain_px)
-    points = np.stack([rows, cols], axis=1) + 0.5
-    gains = lattice_gain[rows, cols]
-    if extra_points is not None and len(extra_points):
-        extra_gain = np.array([_disk_count(missed, p[0], p[1], radius_px, False)
-                               for p in extra_points], dtype=np.float64)
-        points = np.concatenate([points, extra_points])
-        gains = np.concatenate([gains, extra_gain])
-    if len(points) == 0:
-        return np.zeros((0, 3))
-    chosen, chosen_gain = _lazy_greedy(missed.copy(), np.ascontiguousarray(points),
-                                       gains.astype(np.float64), radius_px, float(min_gain_px))
+    points = np.ascontiguousarray(candidates, dtype=np.float64)
+    gains = _disk_counts(missed, points, radius_px)
+    chosen, chosen_gain = _lazy_greedy(missed.copy(), points, gains, radius_px,
+                                       float(min_gain_px))
     return np.column_stack([points[chosen], chosen_gain]) if len(chosen) else np.zeros((0, 3))
 
 
@@ -203,19 +195,29 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
 
 def complete_floor(path: np.ndarray, floor: np.ndarray, reachable: np.ndarray,
                    blocked_padded: np.ndarray, radius_px: float, cover_radius_px: float,
-                   min_gain_px: float, min_yield: float = 0.0) -> tuple[np.ndarray, int]:
+                   min_gain_px: float, min_yield: float = 0.0,
+                   scale: int = 1) -> tuple[np.ndarray, int]:
     """The path with detours to missed floor, and the number of visit points added.
 
-    ``radius_px`` is the footprint radius for move checks, ``cover_radius_px`` the
-    coverage radius.  ``min_yield`` drops a detour whose new floor is less than
-    min_yield x the band it adds (extra path length x coverage width).
+    ``path``, ``reachable``, ``blocked_padded`` and ``radius_px`` (move checks) are in
+    lattice pixels; ``floor``, ``cover_radius_px`` and ``min_gain_px`` in map pixels, with
+    ``scale`` lattice pixels per map pixel.  ``min_yield`` drops a detour whose new floor
+    is less than min_yield x the band it adds (extra path length x coverage width).
     """
-    swept = swept_mask(floor.shape, path, cover_radius_px)
+    swept = swept_mask(floor.shape, path / scale, cover_radius_px)
     missed = floor & ~swept
-    extra = wall_hugging_points(reachable, blocked_padded, radius_px)
-    chosen = choose_visit_points(missed, reachable, cover_radius_px, min_gain_px, extra)
+    if not missed.any():
+        return path, 0
+    rows, cols = np.nonzero(reachable)
+    lattice_points = np.column_stack([rows, cols]) + 0.5
+    candidates = np.concatenate([lattice_points,
+                                 wall_hugging_points(reachable, blocked_padded, radius_px)])
+    chosen = choose_visit_points(missed, candidates / scale, cover_radius_px, min_gain_px)
     if not len(chosen):
         return path, 0
-    worth = chosen[:, 2] / (min_yield * 2 * cover_radius_px) if min_yield > 0 else None
-    new_path = insert_visits(path, chosen[:, :2], blocked_padded, radius_px, worth=worth)
+    worth = None
+    if min_yield > 0:
+        worth = scale * chosen[:, 2] / (min_yield * 2 * cover_radius_px)
+    new_path = insert_visits(path, chosen[:, :2] * scale, blocked_padded, radius_px,
+                             worth=worth)
     return new_path, len(new_path) - len(path)

@@ -4,9 +4,10 @@ Written apart from the project's own geometry (no numba, different algorithms), 
 tests compare two implementations of one documented definition:
 
 * a trajectory point collides when the robot disk (radius r) overlaps a non-free
-  pixel square or leaves the image;
-* the reachable floor: free pixels within w/2 of a robot centre (pixel centre) that
-  is collision-free and 8-connected to the first trajectory point;
+  pixel square or leaves the image (touching is no collision);
+* the reachable floor: free pixels within w/2 of a robot centre (pixel centre) with
+  clearance above r that is 8-connected to the first trajectory point (a gap exactly
+  as wide as the robot, touched on both sides, is no way through);
 * coverage: reachable floor pixels whose centre lies within w/2 of a trajectory point
   (points are at most one 0.1 s step apart).
 """
@@ -64,11 +65,11 @@ def colliding_points(occ: OccupancyMap, rows: np.ndarray, cols: np.ndarray,
 
 
 def feasible_mask(occ: OccupancyMap, radius_px: float) -> np.ndarray:
-    """Pixel centres whose disk overlaps no non-free square (binary dilation, exact kernel)."""
+    """Pixel centres farther than ``radius_px`` from every non-free square (exact kernel)."""
     reach = math.ceil(radius_px) + 1
     di, dj = np.mgrid[-reach:reach + 1, -reach:reach + 1]
     d = np.hypot(np.maximum(np.abs(di) - 0.5, 0), np.maximum(np.abs(dj) - 0.5, 0))
-    kernel = d < radius_px
+    kernel = d <= radius_px + 1e-9
     blocked = np.pad(~occ.free, reach + 1, constant_values=True)
     grown = ndimage.binary_dilation(blocked, structure=kernel)
     return ~grown[reach + 1:-reach - 1, reach + 1:-reach - 1]
@@ -78,9 +79,12 @@ def reachable_floor(occ: OccupancyMap, start_rc: tuple[float, float], radius_px:
                     cover_px: float, strict: bool = False) -> np.ndarray:
     feasible = feasible_mask(occ, radius_px)
     labels, _ = ndimage.label(feasible, structure=np.ones((3, 3)))
-    label = labels[int(start_rc[0]), int(start_rc[1])]
-    assert label > 0, "the first trajectory point is not a collision-free pixel"
-    reach = labels == label
+    r, c = int(start_rc[0]), int(start_rc[1])
+    # The start may sit between pixel centres: take the areas of the pixels around it.
+    around = np.unique(labels[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2])
+    around = around[around > 0]
+    assert around.size, "no collision-free pixel centre next to the first trajectory point"
+    reach = np.isin(labels, around)
     dist = ndimage.distance_transform_edt(~reach)
     return occ.free & ((dist < cover_px) if strict else (dist <= cover_px + 1e-9))
 
