@@ -58,6 +58,7 @@ class CoverageGrid:
     neighbours: np.ndarray
     edge_paths: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
     bridges: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
+    _csr: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def n_cells(self) -> int:
@@ -72,6 +73,11 @@ class CoverageGrid:
 
     def graph_csr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(indptr, indices, lengths [px]) of all moves, for shortest-path searches."""
+        if self._csr is None:
+            self._csr = self._build_csr()
+        return self._csr
+
+    def _build_csr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         has = self.neighbours >= 0
         src = np.repeat(np.arange(self.n_cells), has.sum(axis=1))
         dst = self.neighbours[has].astype(np.int64)
@@ -189,20 +195,18 @@ def _local_path(reachable, blocked_padded, anchors, blocks, a, b, cell_px, origi
     lo = np.minimum(blocks[a], blocks[b]) - 1
     hi = np.maximum(blocks[a], blocks[b]) + 2
     h, w = reachable.shape
-    window = (
-        max(int(origin[0] + lo[0] * cell_px), 0),
-        min(int(np.ceil(origin[0] + hi[0] * cell_px)), h),
-        max(int(origin[1] + lo[1] * cell_px), 0),
-        min(int(np.ceil(origin[1] + hi[1] * cell_px)), w),
-    )
+    r0 = max(int(origin[0] + lo[0] * cell_px), 0)
+    r1 = min(int(np.ceil(origin[0] + hi[0] * cell_px)), h)
+    c0 = max(int(origin[1] + lo[1] * cell_px), 0)
+    c1 = min(int(np.ceil(origin[1] + hi[1] * cell_px)), w)
     start = (int(anchors[a, 0]), int(anchors[a, 1]))
-    goal = np.zeros_like(reachable)
-    goal[int(anchors[b, 0]), int(anchors[b, 1])] = True
-    path = pixel_path(reachable, start, goal, window)
+    goal = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    goal[int(anchors[b, 0]) - r0, int(anchors[b, 1]) - c0] = True
+    path = pixel_path(reachable[r0:r1, c0:c1], (start[0] - r0, start[1] - c0), goal)
     if path is None:
         return None
-    points = np.concatenate([anchors[a][None], np.array(path, dtype=np.float64) + 0.5,
-                             anchors[b][None]])
+    pixels = np.array(path, dtype=np.float64) + np.array([r0 + 0.5, c0 + 0.5])
+    points = np.concatenate([anchors[a][None], pixels, anchors[b][None]])
     return shortcut_polyline(blocked_padded, points, radius_px)
 
 
@@ -235,5 +239,6 @@ def _bridge_components(grid: CoverageGrid, reachable, blocked_padded, radius_px)
                                  grid.anchors[b][None]])
         poly = shortcut_polyline(blocked_padded, points, radius_px)
         grid.bridges.append((a, b, poly))
+        grid._csr = None
         grid.edge_paths[(a, b)] = poly
         grid.edge_paths[(b, a)] = poly[::-1]

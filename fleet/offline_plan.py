@@ -21,7 +21,7 @@ from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
-from robot_agent.completion import complete_floor
+from robot_agent.completion import complete_floor, completion_candidates
 from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
 # Completion adds a visit point only where it sweeps at least this share of a cell, and
@@ -76,6 +76,7 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
     best_cost = np.inf
     grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
     min_gain_px = MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2
+    candidates = completion_candidates(fl.reachable, fl.blocked_padded, fl.clear_radius_px)
     for shift, axis in options:
         if shift not in grids:
             grids[shift] = coverage_grid(fl, shift)
@@ -85,7 +86,7 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
         path = np.concatenate([start_leg(fl, grid.anchors[start_cell])[:-1], path])
         added = 0
         if completion:
-            path, added = complete_floor(path, fl.floor, fl.reachable, fl.blocked_padded,
+            path, added = complete_floor(path, fl.floor, candidates, fl.blocked_padded,
                                          fl.clear_radius_px, fl.cover_radius_map_px,
                                          min_gain_px, MIN_YIELD, fl.scale)
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0

@@ -77,39 +77,60 @@ def external_input(blocked: np.ndarray, covered: np.ndarray, E: float) -> np.nda
 
 
 @numba.njit(cache=True, fastmath=True)
-def shunting_step_window(x, inputs, out, A, B, D, mu, dt, r0, r1, c0, c1):
+def _step_rows(x, inputs, out, A, B, D, mu, dt, i, c0, c1):
+    """The exact step of row i, columns c0:c1 (neighbours outside the lattice count 0)."""
     h, w = x.shape
-    w_edge = mu
     w_diag = mu / np.sqrt(2.0)
+    up = i - 1 >= 0
+    down = i + 1 < h
+    for j in range(c0, c1):
+        left = j - 1 >= 0
+        right = j + 1 < w
+        edge = 0.0
+        diag = 0.0
+        if left:
+            edge += max(x[i, j - 1], 0.0)
+        if right:
+            edge += max(x[i, j + 1], 0.0)
+        if up:
+            edge += max(x[i - 1, j], 0.0)
+            if left:
+                diag += max(x[i - 1, j - 1], 0.0)
+            if right:
+                diag += max(x[i - 1, j + 1], 0.0)
+        if down:
+            edge += max(x[i + 1, j], 0.0)
+            if left:
+                diag += max(x[i + 1, j - 1], 0.0)
+            if right:
+                diag += max(x[i + 1, j + 1], 0.0)
+        external = inputs[i, j]
+        s_e = mu * edge + w_diag * diag + max(external, 0.0)
+        s_i = max(-external, 0.0)
+        rate = A + s_e + s_i
+        x_star = (B * s_e - D * s_i) / rate
+        out[i, j] = x_star + (x[i, j] - x_star) * np.exp(-rate * dt)
+
+
+@numba.njit(cache=True, fastmath=True)
+def shunting_step_window(x, inputs, out, A, B, D, mu, dt, r0, r1, c0, c1):
+    """Exact step of rows r0:r1, columns c0:c1 of ``x`` into ``out`` (Jacobi)."""
     for i in range(r0, r1):
-        for j in range(c0, c1):
-            lateral = 0.0
-            for di in range(-1, 2):
-                ii = i + di
-                if ii < 0 or ii >= h:
-                    continue
-                for dj in range(-1, 2):
-                    jj = j + dj
-                    if (di == 0 and dj == 0) or jj < 0 or jj >= w:
-                        continue
-                    xj = x[ii, jj]
-                    if xj > 0.0:
-                        lateral += (w_diag if di != 0 and dj != 0 else w_edge) * xj
-            ii_input = inputs[i, j]
-            s_e = lateral + (ii_input if ii_input > 0.0 else 0.0)
-            s_i = -ii_input if ii_input < 0.0 else 0.0
-            rate = A + s_e + s_i
-            x_star = (B * s_e - D * s_i) / rate
-            out[i, j] = x_star + (x[i, j] - x_star) * np.exp(-rate * dt)
+        _step_rows(x, inputs, out, A, B, D, mu, dt, i, c0, c1)
+
+
+@numba.njit(cache=True, fastmath=True, parallel=True)
+def _shunting_step_parallel(x, inputs, out, A, B, D, mu, dt):
+    for i in numba.prange(x.shape[0]):
+        _step_rows(x, inputs, out, A, B, D, mu, dt, i, 0, x.shape[1])
 
 
 def activity_step(x: np.ndarray, inputs: np.ndarray, params: BinnParams,
                   dt: float | None = None) -> np.ndarray:
     """One exact shunting step of the whole lattice (Jacobi: neighbours from the old x)."""
     out = np.empty_like(x)
-    h, w = x.shape
-    shunting_step_window(x, inputs, out, params.A, params.B, params.D, params.mu,
-                   params.dt if dt is None else dt, 0, h, 0, w)
+    _shunting_step_parallel(x, inputs, out, params.A, params.B, params.D, params.mu,
+                            params.dt if dt is None else dt)
     return out
 
 

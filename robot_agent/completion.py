@@ -193,26 +193,37 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
     return np.array(out)
 
 
-def complete_floor(path: np.ndarray, floor: np.ndarray, reachable: np.ndarray,
+def completion_candidates(reachable: np.ndarray, blocked_padded: np.ndarray,
+                          radius_px: float) -> np.ndarray:
+    """Robot centres [lattice px] for detours: reachable pixel centres and wall-hugging points."""
+    rows, cols = np.nonzero(reachable)
+    return np.concatenate([np.column_stack([rows, cols]) + 0.5,
+                           wall_hugging_points(reachable, blocked_padded, radius_px)])
+
+
+def complete_floor(path: np.ndarray, floor: np.ndarray, candidates: np.ndarray,
                    blocked_padded: np.ndarray, radius_px: float, cover_radius_px: float,
                    min_gain_px: float, min_yield: float = 0.0,
                    scale: int = 1) -> tuple[np.ndarray, int]:
     """The path with detours to missed floor, and the number of visit points added.
 
-    ``path``, ``reachable``, ``blocked_padded`` and ``radius_px`` (move checks) are in
-    lattice pixels; ``floor``, ``cover_radius_px`` and ``min_gain_px`` in map pixels, with
-    ``scale`` lattice pixels per map pixel.  ``min_yield`` drops a detour whose new floor
-    is less than min_yield x the band it adds (extra path length x coverage width).
+    ``path``, ``candidates`` (see ``completion_candidates``), ``blocked_padded`` and
+    ``radius_px`` (move checks) are in lattice pixels; ``floor``, ``cover_radius_px``
+    and ``min_gain_px`` in map pixels, with ``scale`` lattice pixels per map pixel.
+    ``min_yield`` drops a detour whose new floor is less than min_yield x the band it
+    adds (extra path length x coverage width).
     """
     swept = swept_mask(floor.shape, path / scale, cover_radius_px)
     missed = floor & ~swept
     if not missed.any():
         return path, 0
-    rows, cols = np.nonzero(reachable)
-    lattice_points = np.column_stack([rows, cols]) + 0.5
-    candidates = np.concatenate([lattice_points,
-                                 wall_hugging_points(reachable, blocked_padded, radius_px)])
-    chosen = choose_visit_points(missed, candidates / scale, cover_radius_px, min_gain_px)
+    # Only centres within reach of missed floor can gain anything.
+    near = ndimage.binary_dilation(missed, iterations=int(np.ceil(cover_radius_px)) + 1)
+    map_pos = np.floor(candidates / scale).astype(np.int64)
+    inside = near[np.clip(map_pos[:, 0], 0, near.shape[0] - 1),
+                  np.clip(map_pos[:, 1], 0, near.shape[1] - 1)]
+    chosen = choose_visit_points(missed, candidates[inside] / scale, cover_radius_px,
+                                 min_gain_px)
     if not len(chosen):
         return path, 0
     worth = None

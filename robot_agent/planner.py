@@ -34,6 +34,7 @@ cells, which are neither entered nor crossed.
 from __future__ import annotations
 
 import heapq
+import itertools
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -430,17 +431,26 @@ def plan_polyline(grid: CoverageGrid, plan: CoveragePlan,
     With ``blocked_padded`` the escapes are string-pulled: they cross only covered
     cells, so they may leave the anchors wherever the straight line is collision-free.
     """
-    cells = plan.cells
-    starts = {i: j for i, j in plan.escape_spans} if blocked_padded is not None else {}
-    parts = [grid.anchors[cells[0]][None, :]]
-    i = 0
-    while i < len(cells) - 1:
-        j = starts.get(i, i + 1)
-        moves = [grid.move_polyline(a, b)[1:] for a, b in zip(cells[i:j], cells[i + 1:j + 1],
-                                                               strict=True)]
+    cells = np.asarray(plan.cells)
+    pieces: list[np.ndarray] = []
+    # Escape spans to string-pull, and bent moves to splice in, by start index.
+    pulls = {i: j for i, j in plan.escape_spans} if blocked_padded is not None else {}
+    bent = {i for i, (a, b) in enumerate(itertools.pairwise(cells))
+            if (int(a), int(b)) in grid.edge_paths}
+    special = sorted(set(pulls) | bent)
+    done = 0  # cells[:done + 1] are in the polyline
+    pieces.append(grid.anchors[cells[:1]])
+    for i in special:
+        if i < done:
+            continue
+        pieces.append(grid.anchors[cells[done + 1:i + 1]])
+        j = pulls.get(i, i + 1)
+        moves = [grid.move_polyline(int(a), int(b))[1:]
+                 for a, b in zip(cells[i:j], cells[i + 1:j + 1], strict=True)]
         if j > i + 1:
             points = np.concatenate([grid.anchors[cells[i]][None, :], *moves])
             moves = [shortcut_polyline(blocked_padded, points, radius_px)[1:]]
-        parts.extend(moves)
-        i = j
-    return np.concatenate(parts)
+        pieces.extend(moves)
+        done = j
+    pieces.append(grid.anchors[cells[done + 1:]])
+    return np.concatenate(pieces)
