@@ -1,20 +1,33 @@
 """The per-robot agent command line, `robot-agent`.
 
-Today an agent plans its robot's coverage offline (`robot-agent plan`); the agent that
-drives a robot over the fleet bus joins it with the fleet runtime.
+Today an agent plans its own robot's coverage offline (`robot-agent plan`, the same
+command as `fleet plan`); the agent process that drives a robot over the fleet bus
+joins it with the fleet runtime.
 """
 
 from __future__ import annotations
 
-from fleet.cli import app as fleet_app
+import sys
+
+import typer
+
+from fleet.cli import plan
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="One robot of the coverage fleet.")
+app.command("plan")(plan)
+
+
+@app.callback()
+def agent() -> None:
+    """One robot of the coverage fleet."""
 
 
 def main() -> None:
-    """`robot-agent plan ...` is `fleet plan ...` for one robot."""
-    from fleet.cli import main as fleet_main
-
-    fleet_app.info.name = "robot-agent"
-    fleet_main()
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)
 
 
 if __name__ == "__main__":
