@@ -19,7 +19,7 @@ from fleet.trajectory import timed_trajectory
 def test_swept_band_of_a_straight_segment():
     # Segment along row 10.5 from col 5.5 to col 15.5, radius 2: pixel centres within 2.
     mask = swept_mask((21, 21), np.array([[10.5, 5.5], [10.5, 15.5]]), 2.0)
-    rows, cols = np.nonzero(mask)
+    rows, _ = np.nonzero(mask)
     assert set(rows) == {8, 9, 10, 11, 12}
     # Between the end caps the band is 5 rows high; the caps add the disk halves.
     assert mask[8:13, 5:16].all()
