@@ -14,6 +14,14 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from decomposition import METHODS
+from fleet.decompose_run import (
+    decompose_map,
+    parse_speeds,
+    parse_starts,
+    region_rows,
+    write_decomposition,
+)
 from fleet.floor import prepare_floor
 from fleet.footprint import RobotSpec
 from fleet.maps import MapError, load_map
@@ -150,6 +158,48 @@ def bench_plan(
         output.write_text(table + "\n")
     for message in failures:
         err.print(f"[yellow]skipped:[/] {message}", highlight=False, soft_wrap=True)
+
+
+@app.command("decompose")
+def decompose_command(
+    map_path: MapOption = DEFAULT_MAP,
+    robots: Annotated[int, typer.Option("--robots", help="Number of robots k.")] = 3,
+    starts: Annotated[str | None, typer.Option(
+        help="'x,y;x,y;...' [m], one per robot; default: spread over the floor.")] = None,
+    speeds: Annotated[str | None, typer.Option(
+        help="Relative speeds '1,2,...', one per robot; default all 1.")] = None,
+    method: Annotated[str, typer.Option(help=f"{', '.join(METHODS)}.")] = "geodesic",
+    robot_radius: RadiusOption = 0.15,
+    coverage_width: WidthOption = None,
+    out_dir: Annotated[Path | None, typer.Option(
+        "--out", help="Write regions.png, regions.json and labels.npy here.")] = None,
+) -> None:
+    """Split the reachable floor into balanced connected regions, one per robot."""
+    robot = robot_spec(robot_radius, coverage_width)
+    if method not in METHODS:
+        fail(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if robots < 1:
+        fail(f"--robots must be at least 1, got {robots}")
+    starts_xy = guarded(lambda: parse_starts(starts)) if starts else None
+    speed_values = guarded(lambda: parse_speeds(speeds, robots)) if speeds else None
+    with err.status(f"decomposing {map_path.name} ..."):
+        result = guarded(lambda: decompose_map(map_path, robot, robots, starts_xy,
+                                               speed_values, method))
+    table = Table(title=f"{map_path.name}: {robots} regions ({method})")
+    for column in ("robot", "start x,y [m]", "cells", "area [m2]", "share", "speed",
+                   "to region [m]", "whole"):
+        table.add_column(column, justify="right")
+    for row in region_rows(result):
+        table.add_row(row["robot"], f"{row['start'][0]:.2f},{row['start'][1]:.2f}",
+                      str(row["cells"]), f"{row['area_m2']:.1f}", f"{row['share']:.3f}",
+                      f"{row['speed']:g}", f"{row['distance_m']:.2f}", str(row["connected"]))
+    out.print(table)
+    d = result.decomposition
+    out.print(f"imbalance {d.imbalance:.3f}  runtime {d.runtime_s:.3f} s  "
+              f"(wall {result.wall_s:.2f} s)")
+    if out_dir is not None:
+        guarded(lambda: write_decomposition(out_dir, map_path, result))
+        out.print(f"regions: {out_dir}")
 
 
 def main() -> None:

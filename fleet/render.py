@@ -49,3 +49,34 @@ def coverage_picture(
 def save_picture(img: Image.Image, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     img.save(path)
+
+
+def regions_picture(occ: OccupancyMap, floor: np.ndarray, block_of_pixel: np.ndarray,
+                    lattice_labels: np.ndarray, starts_px: np.ndarray,
+                    scale: int | None = None) -> Image.Image:
+    """RGB picture of regions: each robot's floor in its colour, starts as rings.
+
+    ``block_of_pixel`` (H, W, 2) holds the coverage-lattice (row, col) of each map pixel;
+    ``starts_px`` the robots' starts in map pixels (row, col).
+    """
+    h, w = occ.shape
+    if scale is None:
+        scale = max(1, min(4, 1600 // max(h, w)))
+    rgb = np.full((h, w, 3), 170, dtype=np.uint8)
+    rgb[occ.classes == FREE] = (235, 235, 235)
+    rgb[occ.classes == OCCUPIED] = (20, 20, 20)
+    br, bc = block_of_pixel[..., 0], block_of_pixel[..., 1]
+    rows, cols = lattice_labels.shape
+    inside = (br >= 0) & (br < rows) & (bc >= 0) & (bc < cols)
+    label = np.full((h, w), -1)
+    label[inside] = lattice_labels[br[inside], bc[inside]]
+    palette = np.array([tuple(int(v * 0.6 + 255 * 0.4) for v in c) for c in ROBOT_COLOURS])
+    show = floor & (label >= 0)
+    rgb[show] = palette[label[show] % len(palette)]
+    img = Image.fromarray(rgb).resize((w * scale, h * scale), Image.NEAREST)
+    draw = ImageDraw.Draw(img)
+    for k, (r, c) in enumerate(starts_px):
+        x, y, rad = c * scale, r * scale, 4 * scale
+        draw.ellipse([x - rad, y - rad, x + rad, y + rad],
+                     outline=ROBOT_COLOURS[k % len(ROBOT_COLOURS)], width=max(2, scale))
+    return img

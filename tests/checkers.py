@@ -126,3 +126,19 @@ def recompute(occ: OccupancyMap, traj: np.ndarray, radius_m: float, width_m: flo
         "max_step_m": float(steps.max()) if len(steps) else 0.0,
         "max_dt_s": float(np.diff(traj[:, 0]).max()) if len(traj) > 1 else 0.0,
     }
+
+
+def check_partition(mask: np.ndarray, lattice_labels: np.ndarray, k: int,
+                    starts: np.ndarray | None = None) -> None:
+    """Assert a partition's invariants: every cell of ``mask`` in exactly one of the k
+    regions, nothing outside it, every region one 8-connected piece holding its start."""
+    assert lattice_labels.shape == mask.shape
+    assert (lattice_labels[~mask] == -1).all(), "labels outside the mask"
+    assert ((lattice_labels[mask] >= 0) & (lattice_labels[mask] < k)).all(), "unlabelled cells"
+    for r in range(k):
+        region = lattice_labels == r
+        assert region.any(), f"region {r} is empty"
+        _, pieces = ndimage.label(region, structure=np.ones((3, 3)))
+        assert pieces == 1, f"region {r} has {pieces} pieces"
+        if starts is not None:
+            assert lattice_labels[tuple(starts[r])] == r, f"robot {r} is not in its region"
