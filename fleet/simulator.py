@@ -1,0 +1,331 @@
+"""The 2D kinematic simulator core: deterministic ``reset(seed)`` / ``step(commands)``.
+
+Each step (fixed dt, default 50 ms) does, in this order:
+
+1. faults that are due: a stalled robot ignores its commands and stands still, a dead
+   one stops for good (its body stays where it died, an obstacle for the others);
+2. scripted moving obstacles advance along their waypoints (one that would touch a
+   robot waits);
+3. robots, in id order, turn their command into a velocity within their limits
+   (``fleet.kinematics``) and move along the exact arc, checked as a chord inflated by
+   the arc's sagitta.  A motion that would overlap a wall (pixel squares, outside the
+   image included) or another body at its current place is stopped at contact: the
+   robot stops there with zero velocity and a collision event is logged.  Bodies
+   therefore never overlap and nothing passes through anything;
+4. odometry (optionally noisy) and lidar scans (``fleet.lidar``) are taken.
+
+All randomness comes from the generator made in ``reset(seed)``: the same seed, starts
+and commands give the same states at every step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.footprint import blocked_with_border
+from fleet.geometry import segment_is_clear
+from fleet.kinematics import DriveLimits, integrate_pose, limited_velocity
+from fleet.lidar import LidarSpec, scan
+from fleet.maps import OccupancyMap
+
+CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
+
+
+@dataclass(frozen=True)
+class SimRobot:
+    """A simulated robot: disk of ``radius_m`` [m] with drive limits."""
+
+    radius_m: float = 0.15
+    limits: DriveLimits = field(default_factory=DriveLimits)
+
+
+@dataclass(frozen=True)
+class MovingObstacle:
+    """A disc that appears at ``appear_s`` [s] and moves along ``waypoints`` [m] at
+    ``speed_mps`` [m/s], back to the start when ``loop``; one waypoint: it just appears."""
+
+    radius_m: float
+    waypoints: tuple[tuple[float, float], ...]
+    speed_mps: float = 0.0
+    appear_s: float = 0.0
+    loop: bool = False
+
+
+@dataclass(frozen=True)
+class Fault:
+    """At ``at_s`` [s] robot ``robot`` stalls (stands still) or dies (stops for good)."""
+
+    robot: str
+    at_s: float
+    kind: str = "die"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("stall", "die"):
+            raise ValueError(f"fault kind must be 'stall' or 'die', got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator settings.
+
+    Attributes:
+        dt_s: fixed step [s].
+        lidar: lidar of every robot, or None for no scans.
+        odometry_noise: (relative speed noise, turn-rate noise [rad/s]) std devs.
+        obstacles: scripted moving obstacles.
+        faults: scripted robot faults.
+    """
+
+    dt_s: float = 0.05
+    lidar: LidarSpec | None = None
+    odometry_noise: tuple[float, float] = (0.0, 0.0)
+    obstacles: tuple[MovingObstacle, ...] = ()
+    faults: tuple[Fault, ...] = ()
+
+
+@dataclass
+class RobotState:
+    """What the simulator knows of one robot after a step (map frame, SI units)."""
+
+    robot: str
+    t: float
+    x: float
+    y: float
+    theta: float
+    v: float = 0.0
+    omega: float = 0.0
+    alive: bool = True
+    stalled: bool = False
+    collisions: int = 0
+    odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scan: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Collision:
+    t: float
+    robot: str
+    with_what: str  # "wall", a robot id or "obstacle <n>"
+
+
+def _path_point(waypoints: np.ndarray, cumulative: np.ndarray, s: float) -> np.ndarray:
+    k = int(np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(waypoints) - 2))
+    seg = cumulative[k + 1] - cumulative[k]
+    frac = 0.0 if seg <= 0 else (s - cumulative[k]) / seg
+    return waypoints[k] + min(max(frac, 0.0), 1.0) * (waypoints[k + 1] - waypoints[k])
+
+
+class Simulator:
+    """Deterministic kinematic world of circular robots on an occupancy map."""
+
+    def __init__(self, occ: OccupancyMap, robots: dict[str, SimRobot],
+                 config: SimConfig | None = None) -> None:
+        self.occ = occ
+        self.robots = dict(sorted(robots.items()))
+        self.config = config if config is not None else SimConfig()
+        self.blocked_padded = blocked_with_border(occ.free)
+        for fault in self.config.faults:
+            if fault.robot not in self.robots:
+                raise ValueError(f"fault names unknown robot {fault.robot!r}")
+        self.states: dict[str, RobotState] = {}
+        self.collisions: list[Collision] = []
+        self.t = 0.0
+        self._rng = np.random.default_rng(0)
+        self._obstacle_s = np.zeros(len(self.config.obstacles))
+        self._obstacle_on = np.zeros(len(self.config.obstacles), dtype=bool)
+        self._paths = []
+        for ob in self.config.obstacles:
+            pts = np.asarray(ob.waypoints, dtype=float).reshape(-1, 2)
+            if ob.loop and len(pts) > 1:
+                pts = np.vstack([pts, pts[:1]])
+            if len(pts) == 1:
+                pts = np.vstack([pts, pts])
+            cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+            self._paths.append((pts, cum))
+
+    # -- geometry ---------------------------------------------------------------------
+    def _to_px(self, x: float, y: float) -> tuple[float, float]:
+        ox, oy, yaw = self.occ.origin
+        dx, dy = x - ox, y - oy
+        c, s = math.cos(yaw), math.sin(yaw)
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        res = self.occ.resolution_m
+        return self.occ.shape[0] - v / res, u / res
+
+    def _wall_clear(self, a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:
+        ar, ac = self._to_px(*a)
+        br, bc = self._to_px(*b)
+        return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc,
+                                     radius_m / self.occ.resolution_m))
+
+    def pose_is_free(self, x: float, y: float, radius_m: float) -> bool:
+        """True when a disk at (x, y) overlaps no wall."""
+        return self._wall_clear((x, y), (x, y), radius_m)
+
+    def obstacle_positions(self) -> list[tuple[int, np.ndarray, float]]:
+        """(index, centre [m], radius [m]) of the moving obstacles present now."""
+        out = []
+        for i, ob in enumerate(self.config.obstacles):
+            if self._obstacle_on[i]:
+                pts, cum = self._paths[i]
+                out.append((i, _path_point(pts, cum, self._obstacle_s[i]), ob.radius_m))
+        return out
+
+    def _bodies_except(self, robot_id: str) -> list[tuple[str, np.ndarray, float]]:
+        bodies = [(rid, np.array([st.x, st.y]), self.robots[rid].radius_m)
+                  for rid, st in self.states.items() if rid != robot_id]
+        bodies += [(f"obstacle {i}", c, r) for i, c, r in self.obstacle_positions()]
+        return bodies
+
+    # -- API --------------------------------------------------------------------------
+    def reset(self, seed: int, starts: dict[str, tuple[float, float, float]]
+              ) -> dict[str, RobotState]:
+        """Place every robot at its start pose (x, y, theta) and restart the clock."""
+        if set(starts) != set(self.robots):
+            raise ValueError(f"starts must name exactly the robots {sorted(self.robots)}")
+        self._rng = np.random.default_rng(seed)
+        self.t = 0.0
+        self.collisions = []
+        self._obstacle_s[:] = 0.0
+        self._obstacle_on[:] = False
+        self.states = {}
+        for rid in self.robots:
+            x, y, theta = (float(v) for v in starts[rid])
+            radius = self.robots[rid].radius_m
+            if not self.pose_is_free(x, y, radius):
+                raise ValueError(f"start of {rid} at ({x:.3f}, {y:.3f}) m overlaps a wall")
+            for other, st in self.states.items():
+                gap = math.hypot(st.x - x, st.y - y) - radius - self.robots[other].radius_m
+                if gap < 0:
+                    raise ValueError(f"starts of {rid} and {other} overlap")
+            self.states[rid] = RobotState(rid, 0.0, x, y, theta, odom=(x, y, theta))
+        self._update_obstacles(0.0)
+        self._sense()
+        return self.snapshot()
+
+    def snapshot(self) -> dict[str, RobotState]:
+        """A copy of the current states."""
+        return {rid: RobotState(**vars(st)) for rid, st in self.states.items()}
+
+    def step(self, commands: dict[str, tuple[float, float]]) -> dict[str, RobotState]:
+        """Advance one dt with (v [m/s], omega [rad/s]) per robot (missing: stop)."""
+        dt = self.config.dt_s
+        t_next = self.t + dt
+        for fault in self.config.faults:
+            st = self.states[fault.robot]
+            if fault.at_s <= t_next and st.alive:
+                if fault.kind == "die":
+                    st.alive = False
+                else:
+                    st.stalled = True
+        self._update_obstacles(dt)
+        for rid, st in self.states.items():
+            if not st.alive or st.stalled:
+                st.v = st.omega = 0.0
+                continue
+            v_cmd, w_cmd = commands.get(rid, (0.0, 0.0))
+            if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
+                v_cmd, w_cmd = 0.0, 0.0
+            spec = self.robots[rid]
+            v, w = limited_velocity(st.v, st.omega, float(v_cmd), float(w_cmd), spec.limits, dt)
+            self._move(st, spec, v, w, dt, t_next)
+        self.t = t_next
+        for st in self.states.values():
+            st.t = t_next
+        self._sense()
+        return self.snapshot()
+
+    # -- internals --------------------------------------------------------------------
+    def _move(self, st: RobotState, spec: SimRobot, v: float, w: float, dt: float,
+              t_next: float) -> None:
+        x1, y1, th1 = integrate_pose(st.x, st.y, st.theta, v, w, dt)
+        a = (st.x, st.y)
+        b = (x1, y1)
+        # The arc lies within its sagitta of the chord: check the chord with that margin.
+        sagitta = abs(v * dt) * min(abs(w * dt), math.pi) / 8
+        radius = spec.radius_m + sagitta + CONTACT_GAP_M
+        stop = 1.0
+        hit = ""
+        if math.hypot(x1 - st.x, y1 - st.y) > 0:
+            if not self._wall_clear(a, b, radius):
+                lo, hi = 0.0, 1.0
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    if self._wall_clear(a, (a[0] + mid * (b[0] - a[0]),
+                                            a[1] + mid * (b[1] - a[1])), radius):
+                        lo = mid
+                    else:
+                        hi = mid
+                stop, hit = lo, "wall"
+            p0 = np.array(a)
+            d = np.array(b) - p0
+            dd = float(d @ d)
+            for name, centre, r_other in self._bodies_except(st.robot):
+                reach = radius + r_other
+                rel = p0 - centre
+                bq = float(rel @ d)
+                cq = float(rel @ rel) - reach * reach
+                if bq >= 0:  # moving away from (or past) this body
+                    continue
+                disc = bq * bq - dd * cq
+                if disc < 0:
+                    continue
+                t_hit = (-bq - math.sqrt(disc)) / dd
+                t_hit = max(t_hit, 0.0)
+                if t_hit < stop:
+                    stop, hit = t_hit, name
+        if hit:
+            st.x = st.x + stop * (x1 - st.x)
+            st.y = st.y + stop * (y1 - st.y)
+            st.theta = st.theta + stop * (th1 - st.theta)
+            st.v = st.omega = 0.0
+            st.collisions += 1
+            self.collisions.append(Collision(t_next, st.robot, hit))
+            v, w = stop * v, stop * w
+        else:
+            st.x, st.y, st.theta = x1, y1, th1
+            st.v, st.omega = v, w
+        st.theta = math.atan2(math.sin(st.theta), math.cos(st.theta))
+        sv, sw = self.config.odometry_noise
+        vo = v * (1.0 + sv * self._rng.standard_normal()) if sv > 0 else v
+        wo = w + sw * self._rng.standard_normal() if sw > 0 else w
+        st.odom = integrate_pose(*st.odom, vo, wo, dt)
+
+    def _update_obstacles(self, dt: float) -> None:
+        for i, ob in enumerate(self.config.obstacles):
+            pts, cum = self._paths[i]
+            if not self._obstacle_on[i]:
+                if self.t + dt < ob.appear_s:
+                    continue
+                s_new = 0.0
+            else:
+                s_new = self._obstacle_s[i] + ob.speed_mps * dt
+                if ob.loop and cum[-1] > 0:
+                    s_new %= cum[-1]
+                s_new = min(s_new, cum[-1])
+            centre = _path_point(pts, cum, s_new)
+            touching = any(math.hypot(st.x - centre[0], st.y - centre[1])
+                           < ob.radius_m + self.robots[rid].radius_m + CONTACT_GAP_M
+                           for rid, st in self.states.items())
+            if touching:
+                continue  # wait (or do not appear yet) rather than push into a robot
+            self._obstacle_s[i] = s_new
+            self._obstacle_on[i] = True
+
+    def _sense(self) -> None:
+        spec = self.config.lidar
+        if spec is None:
+            return
+        for rid, st in self.states.items():
+            if not st.alive:
+                st.scan = None
+                continue
+            bodies = self._bodies_except(rid)
+            centres = np.array([c for _, c, _ in bodies]).reshape(-1, 2)
+            radii = np.array([r for _, _, r in bodies])
+            st.scan = scan(self.occ, self.blocked_padded, (st.x, st.y, st.theta), spec,
+                           centres, radii, self._rng)
