@@ -26,6 +26,8 @@ test: setup lint
 
 bench: setup
 	$(BIN)/python benchmarks/bench_planner.py
+	$(BIN)/python benchmarks/bench_decomposition.py
+	$(BIN)/python benchmarks/bench_simulator.py
 	$(BIN)/fleet bench-plan ../shared/maps --output runs/bench-plan.md
 
 clean:
