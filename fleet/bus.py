@@ -1,0 +1,241 @@
+"""The fleet bus: every key expression and message codec in one place.
+
+Keys (``<f>`` is the fleet name):
+
+    fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> all)
+    fleet/<f>/robot/<id>/cmd       velocity command for a tick        (agent -> sim)
+    fleet/<f>/robot/<id>/intent    cells the agent is heading for     (agent -> peers)
+    fleet/<f>/coverage/delta       newly covered cells                (agents -> coordinator)
+    fleet/<f>/coverage/map         all covered cells, queryable       (coordinator -> all)
+    fleet/<f>/assign/<id>          region assignment, queryable       (coordinator -> agent)
+    fleet/<f>/progress             coverage %, sim time, robot states (coordinator -> all)
+    fleet/<f>/done                 the run is over                    (coordinator -> all)
+    fleet/<f>/alive/<role>[/<id>]  liveliness tokens (coordinator's "ready" last)
+
+Messages are JSON objects with ``"schema": SCHEMA_VERSION`` and ``"type"``; ``decode``
+validates the type and every field and raises ``MessageError`` with one line saying
+what is wrong, so a process can log and drop a bad message and carry on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, ClassVar
+
+SCHEMA_VERSION = 1
+
+
+class MessageError(ValueError):
+    """A message that cannot be decoded; the text says why."""
+
+
+def key(fleet: str, *parts: str) -> str:
+    return "/".join(("fleet", fleet, *parts))
+
+
+def state_key(fleet: str, robot: str) -> str:
+    return key(fleet, "robot", robot, "state")
+
+
+def cmd_key(fleet: str, robot: str) -> str:
+    return key(fleet, "robot", robot, "cmd")
+
+
+def intent_key(fleet: str, robot: str) -> str:
+    return key(fleet, "robot", robot, "intent")
+
+
+def assign_key(fleet: str, robot: str) -> str:
+    return key(fleet, "assign", robot)
+
+
+def alive_key(fleet: str, role: str, robot: str | None = None) -> str:
+    return key(fleet, "alive", role) if robot is None else key(fleet, "alive", role, robot)
+
+
+def robot_of(key_expr: str) -> str:
+    """The robot id in ``fleet/<f>/robot/<id>/...`` or ``fleet/<f>/alive/agent/<id>``."""
+    parts = str(key_expr).split("/")
+    if len(parts) >= 4 and parts[2] in ("robot", "assign"):
+        return parts[3]
+    if len(parts) >= 5 and parts[2] == "alive":
+        return parts[4]
+    raise MessageError(f"no robot id in key {key_expr!r}")
+
+
+def _check(value: Any, kind: Any, name: str) -> Any:
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or \
+                not math.isfinite(value):
+            raise MessageError(f"field {name!r} must be a finite number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MessageError(f"field {name!r} must be an integer, got {value!r}")
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise MessageError(f"field {name!r} must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise MessageError(f"field {name!r} must be a string, got {value!r}")
+        return value
+    if kind == "cells":
+        if not isinstance(value, list) or not all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
+            raise MessageError(f"field {name!r} must be a list of cell ids >= 0")
+        return value
+    if kind == "robots":
+        if not isinstance(value, dict):
+            raise MessageError(f"field {name!r} must be an object")
+        return value
+    raise AssertionError(kind)
+
+
+@dataclass
+class Message:
+    """Base of all bus messages; subclasses list their fields with ``SCHEMA`` kinds."""
+
+    TYPE: ClassVar[str] = ""
+    SCHEMA: ClassVar[dict[str, Any]] = {}
+
+    def encode(self) -> bytes:
+        return json.dumps({"schema": SCHEMA_VERSION, "type": self.TYPE, **asdict(self)},
+                          separators=(",", ":")).encode()
+
+
+@dataclass
+class RobotStateMsg(Message):
+    TYPE: ClassVar[str] = "state"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "t": float, "x": float,
+                                        "y": float, "theta": float, "v": float,
+                                        "omega": float, "alive": bool, "collisions": int}
+    robot: str
+    tick: int
+    t: float
+    x: float
+    y: float
+    theta: float
+    v: float = 0.0
+    omega: float = 0.0
+    alive: bool = True
+    collisions: int = 0
+
+
+@dataclass
+class CommandMsg(Message):
+    TYPE: ClassVar[str] = "cmd"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "v": float, "omega": float}
+    robot: str
+    tick: int
+    v: float
+    omega: float
+
+
+@dataclass
+class IntentMsg(Message):
+    TYPE: ClassVar[str] = "intent"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cell": int, "next": "cells"}
+    robot: str
+    cell: int
+    next: list[int] = field(default_factory=list)
+
+
+@dataclass
+class CoverageDeltaMsg(Message):
+    TYPE: ClassVar[str] = "coverage_delta"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cells": "cells"}
+    robot: str
+    cells: list[int]
+
+
+@dataclass
+class CoverageMapMsg(Message):
+    TYPE: ClassVar[str] = "coverage_map"
+    SCHEMA: ClassVar[dict[str, Any]] = {"n_cells": int, "cells": "cells", "t": float}
+    n_cells: int
+    cells: list[int]
+    t: float = 0.0
+
+
+@dataclass
+class AssignmentMsg(Message):
+    TYPE: ClassVar[str] = "assign"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "revision": int, "cells": "cells"}
+    robot: str
+    revision: int
+    cells: list[int]
+
+
+@dataclass
+class ProgressMsg(Message):
+    TYPE: ClassVar[str] = "progress"
+    SCHEMA: ClassVar[dict[str, Any]] = {"t": float, "coverage_pct": float, "covered": int,
+                                        "n_cells": int, "robots": "robots"}
+    t: float
+    coverage_pct: float
+    covered: int
+    n_cells: int
+    robots: dict = field(default_factory=dict)
+
+
+@dataclass
+class DoneMsg(Message):
+    TYPE: ClassVar[str] = "done"
+    SCHEMA: ClassVar[dict[str, Any]] = {"reason": str, "t": float}
+    reason: str
+    t: float = 0.0
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.TYPE: m for m in (RobotStateMsg, CommandMsg, IntentMsg, CoverageDeltaMsg, CoverageMapMsg,
+                        AssignmentMsg, ProgressMsg, DoneMsg)
+}
+
+
+def decode(payload: bytes, expected: type[Message] | None = None) -> Message:
+    """Parse and validate one message (of type ``expected`` if given)."""
+    try:
+        data = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MessageError(f"not JSON ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise MessageError("not a JSON object")
+    if data.get("schema") != SCHEMA_VERSION:
+        raise MessageError(f"schema version {data.get('schema')!r}, expected {SCHEMA_VERSION}")
+    cls = MESSAGE_TYPES.get(data.get("type"))
+    if cls is None:
+        raise MessageError(f"unknown message type {data.get('type')!r}")
+    if expected is not None and cls is not expected:
+        raise MessageError(f"expected a {expected.TYPE!r} message, got {cls.TYPE!r}")
+    values = {}
+    names = {f.name for f in fields(cls)}
+    for name, kind in cls.SCHEMA.items():
+        if name not in data:
+            raise MessageError(f"{cls.TYPE} message lacks field {name!r}")
+        values[name] = _check(data[name], kind, name)
+    extra = set(data) - names - {"schema", "type"}
+    if extra:
+        raise MessageError(f"{cls.TYPE} message has unknown fields {sorted(extra)}")
+    return cls(**values)
+
+
+def session_config(mode: str, listen: list[str] | None = None,
+                   connect: list[str] | None = None, lease_ms: int = 3000):
+    """A zenoh config: multicast scouting off, a short lease, clients wait for the router."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+        conf.insert_json5("connect/timeout_ms", "-1")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    return conf
