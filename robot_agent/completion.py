@@ -138,15 +138,17 @@ def choose_visit_points(missed: np.ndarray, candidates: np.ndarray, radius_px: f
     """Greedy set cover of ``missed`` pixels by coverage disks of ``radius_px``.
 
     ``candidates`` (K, 2) are robot centres in the pixel units of ``missed``.
-    Returns (row, col, gain [px]) rows, in the order chosen.
+    Returns (row, col, gain [px], candidate index) rows, in the order chosen.
     """
     if not missed.any() or len(candidates) == 0:
-        return np.zeros((0, 3))
+        return np.zeros((0, 4))
     points = np.ascontiguousarray(candidates, dtype=np.float64)
     gains = _disk_counts(missed, points, radius_px)
     chosen, chosen_gain = _lazy_greedy(missed.copy(), points, gains, radius_px,
                                        float(min_gain_px))
-    return np.column_stack([points[chosen], chosen_gain]) if len(chosen) else np.zeros((0, 3))
+    if not len(chosen):
+        return np.zeros((0, 4))
+    return np.column_stack([points[chosen], chosen_gain, chosen])
 
 
 def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarray,
@@ -194,11 +196,21 @@ def insert_visits(path: np.ndarray, visits: np.ndarray, blocked_padded: np.ndarr
 
 
 def completion_candidates(reachable: np.ndarray, blocked_padded: np.ndarray,
-                          radius_px: float) -> np.ndarray:
-    """Robot centres [lattice px] for detours: reachable pixel centres and wall-hugging points."""
+                          radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Robot centres [lattice px] for detours, and the reachable pixel each comes from.
+
+    The centres are the reachable pixel centres and the wall-hugging points (see
+    ``wall_hugging_points``); a straight move from a centre's origin pixel centre to the
+    centre is collision-free.
+    """
     rows, cols = np.nonzero(reachable)
-    return np.concatenate([np.column_stack([rows, cols]) + 0.5,
-                           wall_hugging_points(reachable, blocked_padded, radius_px)])
+    lattice = np.column_stack([rows, cols])
+    edge = reachable & ~ndimage.binary_erosion(reachable, structure=np.ones((3, 3)))
+    er, ec = np.nonzero(edge)
+    hugging = wall_hugging_points(reachable, blocked_padded, radius_px)
+    points = np.concatenate([lattice + 0.5, hugging])
+    origins = np.concatenate([lattice, np.column_stack([er, ec])]).astype(np.int64)
+    return points, origins
 
 
 def complete_floor(path: np.ndarray, floor: np.ndarray, candidates: np.ndarray,
@@ -217,6 +229,7 @@ def complete_floor(path: np.ndarray, floor: np.ndarray, candidates: np.ndarray,
     missed = floor & ~swept
     if not missed.any():
         return path, 0
+    candidates = candidates[0] if isinstance(candidates, tuple) else candidates
     # Only centres within reach of missed floor can gain anything.
     near = ndimage.binary_dilation(missed, iterations=int(np.ceil(cover_radius_px)) + 1)
     map_pos = np.floor(candidates / scale).astype(np.int64)

@@ -12,9 +12,7 @@ heading):
   waypoints (collinear waypoints are driven through without stopping).  One control
   period of travel is subtracted from s, so the one-step delay of the command does not
   carry the robot past the stop.
-* a waypoint counts as reached within the position tolerance; one that falls behind
-  the robot (passed by at most the tolerance) counts too, so a chain never makes the
-  robot turn back for a millimetre.
+* a waypoint counts as reached within the position tolerance.
 
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
@@ -47,7 +45,7 @@ class ControllerParams:
     limits: DriveLimits = field(default_factory=DriveLimits)
     dt_s: float = 0.05
     position_tolerance_m: float = 0.02
-    heading_tolerance_rad: float = 0.05
+    heading_tolerance_rad: float = 0.01
     heading_gain: float = 2.0
     straight_rad: float = 0.02
 
@@ -88,9 +86,7 @@ class WaypointFollower:
         while not self.done:
             tx, ty = self.waypoints[self.index]
             d = math.hypot(tx - x, ty - y)
-            behind = (tx - x) * math.cos(theta) + (ty - y) * math.sin(theta) < 0
-            if d <= p.position_tolerance_m or (behind and d <= 2 * p.position_tolerance_m
-                                               and not self.turning):
+            if d <= p.position_tolerance_m:
                 self.index += 1
                 self.turning = self.done or self._needs_turn(x, y, theta)
                 continue

@@ -1,0 +1,126 @@
+"""The coordinator's pure core: the shared coverage map and the region assignments.
+
+Coverage is a grow-only set: merging is a union, so duplicated, late or reordered
+deltas never lose or invent coverage.  Regions come from ``decomposition.decompose``
+over the cells still uncovered, among the robots still alive, from where they are; the
+book re-partitions when a robot is lost and when one runs out of work while others
+still have some.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from decomposition import decompose
+from fleet.fleet_world import FleetWorld
+
+
+@dataclass
+class CoverageBook:
+    """Covered cells, alive robots and who covers what (cell ids of ``world.grid``)."""
+
+    world: FleetWorld
+    robots: list[str]
+    method: str = "geodesic"
+    covered: np.ndarray = field(init=False)
+    owner: np.ndarray = field(init=False)  # robot index per cell, -1 none
+    alive: set[str] = field(init=False)
+    revision: int = 0
+
+    def __post_init__(self) -> None:
+        self.covered = np.zeros(self.world.n_cells, dtype=bool)
+        self.blocked = np.zeros(self.world.n_cells, dtype=bool)  # under a lost robot
+        self.owner = np.full(self.world.n_cells, -1, dtype=np.int64)
+        self.alive = set(self.robots)
+
+    # -- coverage -------------------------------------------------------------------
+    def merge(self, cells: list[int] | np.ndarray) -> list[int]:
+        """Union in covered cells; returns the ones that were new (ids out of range dropped)."""
+        ids = np.asarray(cells, dtype=np.int64)
+        ids = ids[(ids >= 0) & (ids < self.world.n_cells)]
+        new = ids[~self.covered[ids]]
+        self.covered[new] = True
+        return [int(c) for c in np.unique(new)]
+
+    @property
+    def complete(self) -> bool:
+        """Every cell covered, but for those a lost robot's body blocks."""
+        return bool((self.covered | self.blocked).all())
+
+    @property
+    def coverage_pct(self) -> float:
+        return 100.0 * float(self.covered.mean())
+
+    def remaining(self, robot: str) -> int:
+        """Uncovered cells assigned to ``robot``."""
+        k = self.robots.index(robot)
+        return int(((self.owner == k) & ~self.covered & ~self.blocked).sum())
+
+    def cells_of(self, robot: str) -> list[int]:
+        k = self.robots.index(robot)
+        return [int(c) for c in np.nonzero((self.owner == k) & ~self.covered & ~self.blocked)[0]]
+
+    # -- regions --------------------------------------------------------------------
+    def partition(self, positions: dict[str, int]) -> None:
+        """Split the uncovered cells among the alive robots at ``positions`` (cell ids)."""
+        grid = self.world.grid
+        robots = [r for r in self.robots if r in self.alive and positions.get(r, -1) >= 0]
+        self.owner[:] = -1
+        self.revision += 1
+        todo = ~self.covered & ~self.blocked
+        if not robots or not todo.any():
+            return
+        cells = _distinct_cells([positions[r] for r in robots], self.world)
+        blocks = grid.blocks[cells]
+        if todo.sum() < len(robots):
+            # Fewer cells than robots: each cell to its nearest robot.
+            for c in np.nonzero(todo)[0]:
+                d = np.hypot(*(blocks - grid.blocks[c]).T)
+                self.owner[c] = self.robots.index(robots[int(np.argmin(d))])
+            return
+        mask = np.zeros(grid.shape, dtype=bool)
+        mask[grid.blocks[todo, 0], grid.blocks[todo, 1]] = True
+        passable = grid.index >= 0
+        passable[grid.blocks[self.blocked, 0], grid.blocks[self.blocked, 1]] = False
+        passable[blocks[:, 0], blocks[:, 1]] = True
+        result = decompose(mask, blocks, method=self.method, passable=passable)
+        labels = result.lattice[grid.blocks[:, 0], grid.blocks[:, 1]]
+        for i, robot in enumerate(robots):
+            self.owner[labels == i] = self.robots.index(robot)
+
+    def robot_lost(self, robot: str, positions: dict[str, int], body_cell: int = -1) -> None:
+        """Hand a lost robot's work to the survivors: re-partition what remains.
+
+        The cells its body stands on (``body_cell`` and its edge neighbours, whose
+        anchors are closer than two radii) cannot be covered any more.
+        """
+        if robot in self.alive:
+            self.alive.discard(robot)
+            if body_cell >= 0:
+                zone = [body_cell] + [int(m) for m in self.world.grid.neighbours[body_cell, ::2]
+                                      if m >= 0]
+                self.blocked[zone] = ~self.covered[zone]
+            self.partition(positions)
+
+    def rebalance_if_idle(self, positions: dict[str, int], min_cells: int = 1) -> bool:
+        """Re-partition when an alive robot has no work left but others have some."""
+        alive = [r for r in self.robots if r in self.alive]
+        idle = [r for r in alive if self.remaining(r) == 0]
+        busy = sum(self.remaining(r) for r in alive)
+        if idle and busy >= min_cells:
+            self.partition(positions)
+            return True
+        return False
+
+
+def _distinct_cells(cells: list[int], world: FleetWorld) -> np.ndarray:
+    """Robot cells, with a robot that shares a cell moved to a free neighbouring cell."""
+    out: list[int] = []
+    for c in cells:
+        if c in out:
+            free = [n for n in world.neighbours_of(c) if n not in out]
+            c = free[0] if free else next(i for i in range(world.n_cells) if i not in out)
+        out.append(c)
+    return np.array(out, dtype=np.int64)

@@ -1,0 +1,100 @@
+"""The world model every fleet process derives identically from the scenario.
+
+The coordinator and each agent load the same map with the same robot and the same
+first start, so they lay the same coverage grid and speak of cells by the same ids.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from decomposition import spread_cells
+from fleet.coverage_grid import CoverageGrid
+from fleet.floor import Floor, coverage_grid, prepare_floor
+from fleet.footprint import RobotSpec
+from fleet.geometry import shortcut_polyline
+from fleet.maps import MapError, OccupancyMap
+
+# Robots plan with this much more clearance than their radius: a point-and-go robot
+# strays a few millimetres off its path, and touching a wall stops it.
+PLANNING_CLEARANCE_M = 0.01
+
+
+@dataclass
+class FleetWorld:
+    """Coverage grid and geometry shared by the fleet (map frame in metres).
+
+    ``floor`` is laid for the robot radius plus PLANNING_CLEARANCE_M (where robots go);
+    ``measured_floor`` is the footprint-reachable floor of the true radius, on the map's
+    pixels (what coverage is measured on).
+    """
+
+    floor: Floor
+    grid: CoverageGrid
+    measured_floor: np.ndarray
+
+    @property
+    def n_cells(self) -> int:
+        return self.grid.n_cells
+
+    def cell_of(self, x: float, y: float) -> int:
+        """The coverage cell whose block holds the point (x, y) [m], or -1."""
+        r, c = self.floor.lattice.world_to_pixel(np.array(x), np.array(y))
+        br = int(np.floor((float(r) - self.grid.origin_px[0]) / self.grid.cell_px))
+        bc = int(np.floor((float(c) - self.grid.origin_px[1]) / self.grid.cell_px))
+        if not (0 <= br < self.grid.shape[0] and 0 <= bc < self.grid.shape[1]):
+            return -1
+        return int(self.grid.index[br, bc])
+
+    def to_xy(self, points_px: np.ndarray) -> np.ndarray:
+        x, y = self.floor.lattice.pixel_to_world(points_px[:, 0], points_px[:, 1])
+        return np.column_stack([x, y])
+
+    def anchor_xy(self, cell: int) -> np.ndarray:
+        return self.to_xy(self.grid.anchors[cell][None, :])[0]
+
+    def route_xy(self, cells: list[int], straighten: bool) -> np.ndarray:
+        """Waypoints [m] through the moves cells[0] -> cells[1] -> ... (cells[0] excluded).
+
+        With ``straighten`` the route is string-pulled (for escapes over covered cells).
+        """
+        points = [self.grid.anchors[cells[0]][None, :]]
+        for a, b in itertools.pairwise(cells):
+            points.append(self.grid.move_polyline(a, b)[1:])
+        px = np.concatenate(points)
+        if straighten and len(px) > 2:
+            px = shortcut_polyline(self.floor.blocked_padded, px, self.floor.clear_radius_px)
+        return self.to_xy(px[1:])
+
+    def neighbours_of(self, cell: int) -> list[int]:
+        return [int(c) for c in self.grid.neighbours[cell] if c >= 0]
+
+
+def build_world(occ: OccupancyMap, robot: RobotSpec,
+                first_start: str | tuple[float, float]) -> FleetWorld:
+    """The fleet's world for robots like ``robot``; the first robot starts at ``first_start``."""
+    planning = RobotSpec(robot.radius_m + PLANNING_CLEARANCE_M, robot.width_m,
+                         robot.max_speed_mps, robot.max_turn_rate_rps)
+    fl = prepare_floor(occ, planning, first_start)
+    grid, _ = coverage_grid(fl)
+    measured = prepare_floor(occ, robot, first_start).floor
+    return FleetWorld(fl, grid, measured)
+
+
+def spread_start_poses(world: FleetWorld, k: int) -> list[tuple[float, float, float]]:
+    """k start poses [m, rad] spread over the floor (farthest-point over the cells),
+    the first at the floor's start; all facing along +x."""
+    grid = world.grid
+    start_cell = world.cell_of(*world.to_xy(np.array([world.floor.start_px]) + 0.5)[0])
+    if k > grid.n_cells:
+        raise MapError(f"{world.floor.occ.source}: {k} robots do not fit on "
+                       f"{grid.n_cells} coverage cells")
+    cells = spread_cells(grid.index >= 0, k, tuple(grid.blocks[start_cell]))
+    poses = []
+    for r, c in cells:
+        x, y = world.anchor_xy(int(grid.index[r, c]))
+        poses.append((float(x), float(y), 0.0))
+    return poses

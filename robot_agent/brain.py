@@ -1,0 +1,320 @@
+"""One robot's on-line coverage: the BINN planner over its region, peers as obstacles.
+
+Each control tick the brain gets its robot's pose and returns a velocity command, the
+cells it newly covered and its intent (the cell it is heading for).  Between cells the
+point-and-go controller drives the move; on reaching a cell's anchor the cell is
+covered and the planner (``robot_agent.planner``, same rules and escapes as offline)
+picks the next one among the uncovered cells of the robot's region.
+
+Peers enter as inhibitory input: a peer's cell and its edge neighbours are blocked
+(anchors of edge neighbours are closer than two robot radii), and so is the cell it
+heads for when that peer has priority (lower rank).  Deconfliction: a robot never
+starts a move into a blocked cell; it waits, and after ``patience_ticks`` it re-plans
+to another target.  Stuck detection: a move that makes no progress for
+``stuck_ticks`` is abandoned and its target cell treated as blocked for a while.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.fleet_world import FleetWorld
+from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
+from robot_agent.binn import BinnParams, local_activity_step
+from robot_agent.controller import ControllerParams, WaypointFollower
+from robot_agent.planner import (
+    PlannerState,
+    ZigzagWeights,
+    choose_next,
+    escape_path,
+    lattice_inputs,
+    sweep_axis,
+)
+
+GUARD_M = 0.06  # free space kept in front of a robot towards a peer [m]
+
+
+@dataclass
+class PeerView:
+    cell: int
+    heading_to: int
+    rank: int
+    x: float = np.nan
+    y: float = np.nan
+
+
+@dataclass
+class AgentBrain:
+    """The planner, controller and bookkeeping of one robot (no I/O)."""
+
+    world: FleetWorld
+    robot: str
+    rank: int
+    rule: str = "zigzag"
+    params: BinnParams = field(default_factory=BinnParams)
+    weights: ZigzagWeights = field(default_factory=ZigzagWeights)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    patience_ticks: int = 40
+    stuck_ticks: int = 60
+
+    def __post_init__(self) -> None:
+        n = self.world.n_cells
+        self.known_covered = np.zeros(n, dtype=bool)
+        self.mine = np.zeros(n, dtype=bool)
+        self.revision = -1
+        lane = sweep_axis(self.world.grid)
+        self.state = PlannerState(cell=-1, covered=np.ones(n, dtype=bool),
+                                  activity=np.zeros(self.world.grid.shape), lane_dir=lane,
+                                  shift_dir=2 if lane == 0 else 0)
+        self.follower: WaypointFollower | None = None
+        self.target = -1
+        self.route: list[int] = []
+        self.peers: dict[str, PeerView] = {}
+        self.waited = 0
+        self.no_progress = 0
+        self.last_distance = np.inf
+        self.avoid: dict[int, int] = {}  # cell -> ticks left
+        self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
+        self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
+        self.pending_resume: tuple[int, int] | None = None
+        self.bumps = 0
+        self.mode = "starting"
+
+    # -- inputs from the bus ---------------------------------------------------------
+    def assign(self, cells: list[int], revision: int) -> None:
+        """A new region (cell ids); older revisions are ignored."""
+        if revision < self.revision:
+            return
+        self.revision = revision
+        self.mine[:] = False
+        ids = np.asarray(cells, dtype=np.int64)
+        self.mine[ids[(ids >= 0) & (ids < len(self.mine))]] = True
+
+    def merge_coverage(self, cells: list[int]) -> None:
+        ids = np.asarray(cells, dtype=np.int64)
+        self.known_covered[ids[(ids >= 0) & (ids < len(self.known_covered))]] = True
+
+    def peer(self, robot: str, cell: int, heading_to: int, rank: int,
+             x: float = np.nan, y: float = np.nan) -> None:
+        """What this robot knows of a peer: its cell, the cell it heads for, its rank
+        (lower goes first) and, if known, its position [m]."""
+        if robot != self.robot:
+            self.peers[robot] = PeerView(cell, heading_to, rank, x, y)
+
+    def _peer_ahead(self, x: float, y: float, theta: float) -> bool:
+        """A peer close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on."""
+        reach = 2 * self.world.floor.robot.radius_m + GUARD_M
+        for p in self.peers.values():
+            dx, dy = p.x - x, p.y - y
+            d = float(np.hypot(dx, dy))
+            if np.isfinite(d) and d < reach:
+                bearing = np.arctan2(dy, dx) - theta
+                if np.cos(bearing) > 0.5:
+                    return True
+        return False
+
+    def peer_lost(self, robot: str) -> None:
+        self.peers.pop(robot, None)
+
+    def visit(self, points: np.ndarray) -> None:
+        """Floor-completion points to sweep once the region's cells are covered: rows
+        (x [m], y [m], origin row, origin col), the origin a reachable lattice pixel from
+        which a straight move reaches the point."""
+        self.visits = [np.asarray(p, dtype=float) for p in points]
+
+    def _next_visit(self, x: float, y: float) -> np.ndarray | None:
+        """A collision-free route [m] to the nearest pending visit point, or None."""
+        fl = self.world.floor
+        here = np.array([x, y])
+        blocked = self.blocked_cells()
+        while self.visits:
+            order = np.argsort([np.hypot(*(p[:2] - here)) for p in self.visits])
+            free = [int(i) for i in order
+                    if self.world.cell_of(*self.visits[int(i)][:2]) not in blocked]
+            if not free:
+                return None  # every pending point is near a peer: wait
+            goal = self.visits.pop(free[0])
+            a_r, a_c = fl.lattice.world_to_pixel(np.array(x), np.array(y))
+            b_r, b_c = fl.lattice.world_to_pixel(np.array(goal[0]), np.array(goal[1]))
+            a = np.array([float(a_r), float(a_c)])
+            b = np.array([float(b_r), float(b_c)])
+            if segment_is_clear(fl.blocked_padded, a[0], a[1], b[0], b[1], fl.clear_radius_px):
+                self.pending_resume = (int(goal[2]), int(goal[3]))
+                return goal[None, :2]
+            origin = (int(goal[2]), int(goal[3]))
+            target = np.zeros_like(fl.reachable)
+            target[origin] = True
+            # From a visit point, go back the way the point was reached (its origin).
+            start = self.resume if self.resume is not None else (int(a[0]), int(a[1]))
+            pixels = pixel_path(fl.reachable, start, target)
+            if pixels is None:
+                continue
+            # The first leg, from where the robot stands (within the controller's few
+            # millimetres of a checked point) to a pixel it came from, is not re-checked.
+            rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
+            rest = shortcut_polyline(fl.blocked_padded, rest, fl.clear_radius_px)
+            if not polyline_is_clear(fl.blocked_padded, rest, fl.clear_radius_px):
+                continue
+            self.pending_resume = origin
+            return self.world.to_xy(rest)
+        return None
+
+    # -- planning --------------------------------------------------------------------
+    def targets(self) -> np.ndarray:
+        return self.mine & ~self.known_covered
+
+    def blocked_cells(self) -> set[int]:
+        blocked: set[int] = set()
+        for p in self.peers.values():
+            zone = [p.cell] + ([p.heading_to] if p.rank < self.rank else [])
+            for c in zone:
+                if c >= 0:
+                    blocked.add(c)
+                    # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.
+                    blocked.update(int(m) for m in self.world.grid.neighbours[c, ::2] if m >= 0)
+        blocked.update(self.avoid)
+        blocked.discard(self.state.cell)
+        return blocked
+
+    def _plan(self) -> list[int]:
+        """Cells to visit next (one neighbour, or an escape path), or [] to wait/idle."""
+        blocked = self.blocked_cells()
+        self.state.covered = ~self.targets()
+        inputs = lattice_inputs(self.world.grid, self.state.covered, sorted(blocked),
+                                self.params)
+        local_activity_step(self.state.activity, inputs, self.params,
+                            tuple(self.world.grid.blocks[self.state.cell]))
+        nxt = choose_next(self.world.grid, self.state, self.rule, self.params, blocked,
+                          self.weights)
+        if nxt >= 0:
+            return [nxt]
+        return escape_path(self.world.grid, self.world.grid.graph_csr(), self.state, blocked)
+
+    def _start_move(self, cell: int) -> None:
+        self.target = cell
+        points = self.world.route_xy([self.state.cell, cell], straighten=False)
+        self.follower = WaypointFollower(points, self.controller)
+        self.no_progress = 0
+        self.last_distance = np.inf
+
+    def _arrive(self) -> list[int]:
+        """The robot stands on ``target``'s anchor: cover it and update the memory."""
+        grid = self.world.grid
+        d = grid.blocks[self.target] - grid.blocks[self.state.cell]
+        k = int(np.rint(np.arctan2(-d[0], d[1]) / (np.pi / 4))) % 8
+        lane, shift = self.state.lane_dir, self.state.shift_dir
+        if k in (lane, (lane + 4) % 8):
+            self.state.lane_dir = k
+        elif k in (shift, (shift + 4) % 8):
+            if self.state.heading in (lane, (lane + 4) % 8):
+                self.state.lane_dir = (lane + 4) % 8
+            self.state.shift_dir = k
+        self.state.heading = k
+        self.state.cell = self.target
+        self.target = -1
+        self.follower = None
+        return self._cover(self.state.cell)
+
+    def _cover(self, cell: int) -> list[int]:
+        if self.known_covered[cell]:
+            return []
+        self.known_covered[cell] = True
+        return [cell]
+
+    # -- the control tick ------------------------------------------------------------
+    def tick(self, x: float, y: float, theta: float, v: float = 0.0, omega: float = 0.0,
+             collisions: int = 0) -> tuple[tuple[float, float], list[int]]:
+        """(command (v [m/s], omega [rad/s]), newly covered cells) for this tick.
+
+        ``collisions`` is the robot's collision count so far: a new bump abandons the
+        current move (its cell is avoided for a while) instead of pushing on.
+        """
+        newly: list[int] = []
+        bumped = collisions > self.bumps
+        self.bumps = collisions
+        if bumped and self.follower is not None:
+            self._abandon_move()
+            self.resume = None
+            return (0.0, 0.0), newly
+        self.avoid = {c: t - 1 for c, t in self.avoid.items() if t > 1}
+        if self.state.cell < 0:
+            self.state.cell = self.world.cell_of(x, y)
+            if self.state.cell < 0:
+                self.mode = "lost"
+                return (0.0, 0.0), newly
+            newly += self._cover(self.state.cell)
+        if self.follower is not None:
+            command = self.follower.command(x, y, theta, v, omega)
+            if not self.follower.done and command[0] > 0 and self._peer_ahead(x, y, theta):
+                self.mode = "yielding"
+                self.no_progress += 1
+                if self.no_progress > self.stuck_ticks:
+                    self._abandon_move()
+                return (0.0, command[1] if abs(v) < 1e-6 else 0.0), newly
+            if not self.follower.done:
+                tx, ty = self.follower.waypoints[-1]
+                dist = float(np.hypot(tx - x, ty - y))
+                turning = abs(omega) > 1e-3 and abs(v) < 1e-3
+                if dist < self.last_distance - 1e-4 or turning:
+                    self.last_distance = min(dist, self.last_distance)
+                    self.no_progress = 0
+                else:
+                    self.no_progress += 1
+                if self.no_progress > self.stuck_ticks:
+                    self._abandon_move()
+                    return (0.0, 0.0), newly
+                self.mode = "moving" if self.target >= 0 else "completing"
+                return command, newly
+            if self.target >= 0:
+                newly += self._arrive()
+                self.resume = None
+            else:
+                self.follower = None
+                self.resume = self.pending_resume
+        if not self.route:
+            self.route = self._plan()
+        if not self.route and not self.targets().any() and self.visits:
+            points = self._next_visit(x, y)
+            if points is not None:
+                self.target = -1
+                self.follower = WaypointFollower(points, self.controller)
+                self.no_progress = 0
+                self.last_distance = np.inf
+                self.mode = "completing"
+                return self.follower.command(x, y, theta, v, omega), newly
+            self.waited += 1
+            if self.waited > self.patience_ticks:  # a peer parks by the last points
+                self.visits.pop(0)
+                self.waited = 0
+        if not self.route:
+            self.mode = "waiting" if self.targets().any() else "idle"
+            return (0.0, 0.0), newly
+        nxt = self.route[0]
+        if nxt in self.blocked_cells():
+            self.waited += 1
+            self.mode = "waiting"
+            if self.waited > self.patience_ticks:
+                self.route = []
+                self.waited = 0
+                self.avoid[nxt] = self.patience_ticks
+            return (0.0, 0.0), newly
+        self.waited = 0
+        self.route.pop(0)
+        self._start_move(nxt)
+        self.mode = "moving"
+        return self.follower.command(x, y, theta, v, omega), newly
+
+    def _abandon_move(self) -> None:
+        """Stuck (e.g. a body in the way): give up this move, avoid its cell a while."""
+        if self.target >= 0:
+            self.avoid[self.target] = 10 * self.stuck_ticks
+        self.route = []
+        self.target = -1
+        self.follower = None
+        self.mode = "stuck"
+
+    @property
+    def heading_to(self) -> int:
+        return self.target

@@ -1,0 +1,98 @@
+"""The fleet's pure cores in lockstep: coverage book, agent brains and simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from checkers import colliding_points, disk_union, reachable_floor, to_pixel
+from conftest import SMALL_MAP
+
+from fleet.coverage_book import CoverageBook
+from fleet.fleet_loop import run_fleet
+from fleet.fleet_world import build_world, spread_start_poses
+from fleet.footprint import RobotSpec
+from fleet.maps import load_map
+from fleet.simulator import Fault, SimConfig, SimRobot, Simulator
+
+
+@pytest.fixture(scope="module")
+def small_world():
+    occ = load_map(SMALL_MAP)
+    return occ, build_world(occ, RobotSpec(0.15), "center")
+
+
+def fleet_run(occ, world, k, faults=()):
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, k))}
+    sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig(faults=tuple(faults)))
+    return run_fleet(world, sim, starts, max_sim_s=5000), sim
+
+
+def recomputed_coverage(occ, result) -> float:
+    rows = np.concatenate(list(result.trajectories.values()))
+    r, c = to_pixel(occ, rows[:, 1], rows[:, 2])
+    first = result.trajectories["robot_1"][0]
+    r0, c0 = to_pixel(occ, first[1:2], first[2:3])
+    floor = reachable_floor(occ, (r0[0], c0[0]), 3.0, 3.0)
+    return 100.0 * (disk_union(occ.shape, r, c, 3.0) & floor).sum() / floor.sum()
+
+
+def assert_never_touching(occ, result) -> None:
+    trajs = list(result.trajectories.values())
+    for traj in trajs:
+        r, c = to_pixel(occ, traj[:, 1], traj[:, 2])
+        assert not colliding_points(occ, r, c, 3.0).any()
+    n = min(len(t) for t in trajs)
+    for i in range(len(trajs)):
+        for j in range(i + 1, len(trajs)):
+            gap = np.hypot(*(trajs[i][:n, 1:3] - trajs[j][:n, 1:3]).T)
+            assert gap.min() >= 0.30 - 1e-9
+
+
+def test_three_robots_cover_the_floor_faster_than_one(small_world):
+    occ, world = small_world
+    one, _ = fleet_run(occ, world, 1)
+    three, sim = fleet_run(occ, world, 3)
+    for result in (one, three):
+        assert result.completed
+        assert recomputed_coverage(occ, result) >= 95.0
+        assert_never_touching(occ, result)
+    assert three.makespan_s <= 0.6 * one.makespan_s
+    assert len(sim.collisions) <= 5  # bumps are stopped at contact and re-planned
+
+
+def test_a_lost_robot_hands_its_cells_to_the_others(small_world):
+    occ, world = small_world
+    result, sim = fleet_run(occ, world, 3, [Fault("robot_2", 40.0, "die")])
+    assert result.completed
+    assert any("robot_2 lost" in e for e in result.events)
+    assert recomputed_coverage(occ, result) >= 95.0
+    assert_never_touching(occ, result)
+    assert not sim.states["robot_2"].alive
+
+
+def test_coverage_book_is_a_grow_only_union(small_world):
+    _, world = small_world
+    book = CoverageBook(world, ["robot_1", "robot_2"])
+    assert book.merge([3, 4, 4, 5]) == [3, 4, 5]
+    assert book.merge([5, 4, 3]) == []  # duplicated and reordered deltas add nothing
+    assert book.merge([-1, world.n_cells + 7]) == []  # out-of-range ids are dropped
+    assert book.covered.sum() == 3
+
+
+def test_coverage_book_repartitions_what_remains(small_world):
+    _, world = small_world
+    robots = ["robot_1", "robot_2", "robot_3"]
+    book = CoverageBook(world, robots)
+    cells = [world.cell_of(x, y) for x, y, _ in spread_start_poses(world, 3)]
+    positions = dict(zip(robots, cells, strict=True))
+    book.partition(positions)
+    assert (book.owner >= 0).all()
+    book.merge(book.cells_of("robot_1")[:10])
+    lost_cells = set(book.cells_of("robot_2"))
+    book.robot_lost("robot_2", positions, body_cell=cells[1])
+    assert book.remaining("robot_2") == 0
+    survivors = set(book.cells_of("robot_1")) | set(book.cells_of("robot_3"))
+    assert lost_cells - set(np.nonzero(book.blocked)[0]) <= survivors
+    todo = ~book.covered & ~book.blocked
+    assert set(np.nonzero(todo)[0]) == survivors
+    assert book.blocked[cells[1]]
