@@ -76,7 +76,8 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
     best_cost = np.inf
     grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
     min_gain_px = MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2
-    candidates = completion_candidates(fl.reachable, fl.blocked_padded, fl.clear_radius_px)
+    candidates, _ = completion_candidates(fl.reachable, fl.blocked_padded,
+                                          fl.clear_radius_px)
     for shift, axis in options:
         if shift not in grids:
             grids[shift] = coverage_grid(fl, shift)

@@ -13,6 +13,17 @@ ROBOT_COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189),
                  (255, 127, 14), (23, 190, 207), (227, 119, 194), (140, 86, 75)]
 
 
+def _map_background(occ: OccupancyMap, scale: int | None) -> tuple[np.ndarray, int]:
+    """Map pixels as RGB (free light, occupied black, unknown grey) and the drawing scale."""
+    h, w = occ.shape
+    if scale is None:
+        scale = max(1, min(4, 1600 // max(h, w)))
+    rgb = np.full((h, w, 3), 170, dtype=np.uint8)
+    rgb[occ.classes == FREE] = (235, 235, 235)
+    rgb[occ.classes == OCCUPIED] = (20, 20, 20)
+    return rgb, scale
+
+
 def coverage_picture(
     occ: OccupancyMap,
     floor: np.ndarray,
@@ -24,12 +35,8 @@ def coverage_picture(
 
     ``paths_px`` are polylines in pixel units (row, col), one per robot.
     """
+    rgb, scale = _map_background(occ, scale)
     h, w = occ.shape
-    if scale is None:
-        scale = max(1, min(4, 1600 // max(h, w)))
-    rgb = np.full((h, w, 3), 170, dtype=np.uint8)
-    rgb[occ.classes == FREE] = (235, 235, 235)
-    rgb[occ.classes == OCCUPIED] = (20, 20, 20)
     rgb[floor & swept] = (170, 225, 170)
     rgb[floor & ~swept] = (240, 60, 60)
     img = Image.fromarray(rgb).resize((w * scale, h * scale), Image.NEAREST)
@@ -59,12 +66,8 @@ def regions_picture(occ: OccupancyMap, floor: np.ndarray, block_of_pixel: np.nda
     ``block_of_pixel`` (H, W, 2) holds the coverage-lattice (row, col) of each map pixel;
     ``starts_px`` the robots' starts in map pixels (row, col).
     """
+    rgb, scale = _map_background(occ, scale)
     h, w = occ.shape
-    if scale is None:
-        scale = max(1, min(4, 1600 // max(h, w)))
-    rgb = np.full((h, w, 3), 170, dtype=np.uint8)
-    rgb[occ.classes == FREE] = (235, 235, 235)
-    rgb[occ.classes == OCCUPIED] = (20, 20, 20)
     br, bc = block_of_pixel[..., 0], block_of_pixel[..., 1]
     rows, cols = lattice_labels.shape
     inside = (br >= 0) & (br < rows) & (bc >= 0) & (bc < cols)

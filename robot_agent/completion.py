@@ -229,7 +229,6 @@ def complete_floor(path: np.ndarray, floor: np.ndarray, candidates: np.ndarray,
     missed = floor & ~swept
     if not missed.any():
         return path, 0
-    candidates = candidates[0] if isinstance(candidates, tuple) else candidates
     # Only centres within reach of missed floor can gain anything.
     near = ndimage.binary_dilation(missed, iterations=int(np.ceil(cover_radius_px)) + 1)
     map_pos = np.floor(candidates / scale).astype(np.int64)
