@@ -2,13 +2,15 @@
 
 Keys (``<f>`` is the fleet name):
 
-    fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> all)
+    fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> agent)
+    fleet/<f>/sim/trajectory       states of the last ticks, batched  (sim -> coordinator)
     fleet/<f>/robot/<id>/cmd       velocity command for a tick        (agent -> sim)
     fleet/<f>/robot/<id>/intent    cells the agent is heading for     (agent -> peers)
     fleet/<f>/coverage/delta       newly covered cells                (agents -> coordinator)
     fleet/<f>/coverage/map         all covered cells, queryable       (coordinator -> all)
     fleet/<f>/assign/<id>          region assignment, queryable       (coordinator -> agent)
     fleet/<f>/progress             coverage %, sim time, robot states (coordinator -> all)
+    fleet/<f>/visits/<id>          floor-completion points            (coordinator -> agent)
     fleet/<f>/done                 the run is over                    (coordinator -> all)
     fleet/<f>/alive/<role>[/<id>]  liveliness tokens (coordinator's "ready" last)
 
@@ -25,6 +27,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, ClassVar
 
 SCHEMA_VERSION = 1
+NO_BODY = 1e9  # near_dx/near_dy when no other body is in proximity range
 
 
 class MessageError(ValueError):
@@ -51,6 +54,10 @@ def assign_key(fleet: str, robot: str) -> str:
     return key(fleet, "assign", robot)
 
 
+def visits_key(fleet: str, robot: str) -> str:
+    return key(fleet, "visits", robot)
+
+
 def alive_key(fleet: str, role: str, robot: str | None = None) -> str:
     return key(fleet, "alive", role) if robot is None else key(fleet, "alive", role, robot)
 
@@ -58,7 +65,7 @@ def alive_key(fleet: str, role: str, robot: str | None = None) -> str:
 def robot_of(key_expr: str) -> str:
     """The robot id in ``fleet/<f>/robot/<id>/...`` or ``fleet/<f>/alive/agent/<id>``."""
     parts = str(key_expr).split("/")
-    if len(parts) >= 4 and parts[2] in ("robot", "assign"):
+    if len(parts) >= 4 and parts[2] in ("robot", "assign", "visits"):
         return parts[3]
     if len(parts) >= 5 and parts[2] == "alive":
         return parts[4]
@@ -88,6 +95,13 @@ def _check(value: Any, kind: Any, name: str) -> Any:
                 isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
             raise MessageError(f"field {name!r} must be a list of cell ids >= 0")
         return value
+    if kind == "points":
+        if not isinstance(value, list) or not all(
+                isinstance(p, list) and len(p) == 4 and all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in p) for p in value):
+            raise MessageError(f"field {name!r} must be a list of [x, y, row, col] numbers")
+        return [[float(v) for v in p] for p in value]
     if kind == "robots":
         if not isinstance(value, dict):
             raise MessageError(f"field {name!r} must be an object")
@@ -112,7 +126,8 @@ class RobotStateMsg(Message):
     TYPE: ClassVar[str] = "state"
     SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "t": float, "x": float,
                                         "y": float, "theta": float, "v": float,
-                                        "omega": float, "alive": bool, "collisions": int}
+                                        "omega": float, "alive": bool, "collisions": int,
+                                        "near_dx": float, "near_dy": float}
     robot: str
     tick: int
     t: float
@@ -123,6 +138,18 @@ class RobotStateMsg(Message):
     omega: float = 0.0
     alive: bool = True
     collisions: int = 0
+    near_dx: float = NO_BODY  # offset [m] to the nearest other body, NO_BODY if none near
+    near_dy: float = NO_BODY
+
+
+@dataclass
+class TrajectoryMsg(Message):
+    """Rows (t, x, y, theta) of every robot since the last batch; ``final`` ends them."""
+
+    TYPE: ClassVar[str] = "trajectory"
+    SCHEMA: ClassVar[dict[str, Any]] = {"rows": "robots", "final": bool}
+    rows: dict = field(default_factory=dict)
+    final: bool = False
 
 
 @dataclass
@@ -138,10 +165,23 @@ class CommandMsg(Message):
 @dataclass
 class IntentMsg(Message):
     TYPE: ClassVar[str] = "intent"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cell": int, "next": "cells"}
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cell": int, "next": "cells",
+                                        "mode": str, "visits": int, "x": float, "y": float}
     robot: str
     cell: int
     next: list[int] = field(default_factory=list)
+    mode: str = "moving"
+    visits: int = 0
+    x: float = 0.0
+    y: float = 0.0
+
+
+@dataclass
+class VisitsMsg(Message):
+    TYPE: ClassVar[str] = "visits"
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "points": "points"}
+    robot: str
+    points: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -191,8 +231,8 @@ class DoneMsg(Message):
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (RobotStateMsg, CommandMsg, IntentMsg, CoverageDeltaMsg, CoverageMapMsg,
-                        AssignmentMsg, ProgressMsg, DoneMsg)
+    m.TYPE: m for m in (RobotStateMsg, TrajectoryMsg, CommandMsg, IntentMsg, CoverageDeltaMsg,
+                        CoverageMapMsg, AssignmentMsg, VisitsMsg, ProgressMsg, DoneMsg)
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -200,6 +201,154 @@ def decompose_command(
     if out_dir is not None:
         guarded(lambda: write_decomposition(out_dir, map_path, result))
         out.print(f"regions: {out_dir}")
+
+
+def _stop_on_signals():
+    import signal
+    import threading
+
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def _logging() -> None:
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+
+
+ScenarioOption = Annotated[Path, typer.Option("--scenario", help="Fleet scenario JSON.")]
+
+
+@app.command()
+def coordinator(
+    scenario_path: ScenarioOption,
+    listen: Annotated[str, typer.Option(help="Zenoh endpoint to listen on.")] =
+        "tcp/127.0.0.1:7447",
+) -> None:
+    """Run the fleet coordinator (the zenoh router): regions, coverage map, run record."""
+    from fleet.fleet_record import write_fleet_record
+    from fleet.fleet_scenario import load_fleet_scenario
+    from fleet.runtime import run_coordinator
+
+    _logging()
+    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    stop = _stop_on_signals()
+
+    def record(world, trajectories, book, completed, t):
+        write_fleet_record(Path(scenario.out), scenario, world, trajectories, book,
+                           completed, t)
+
+    raise typer.Exit(guarded(lambda: run_coordinator(scenario, [listen], stop, record)))
+
+
+@app.command()
+def sim(
+    scenario_path: ScenarioOption,
+    connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
+        "tcp/127.0.0.1:7447",
+) -> None:
+    """Run the simulator process: robot states on the sim clock, commands in."""
+    from fleet.fleet_scenario import load_fleet_scenario
+    from fleet.runtime import run_sim
+
+    _logging()
+    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    stop = _stop_on_signals()
+    raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop)))
+
+
+@app.command()
+def up(
+    robots: Annotated[int, typer.Option("--robots", help="Number of robots.")] = 3,
+    map_path: MapOption = DEFAULT_MAP,
+    robot_radius: RadiusOption = 0.15,
+    coverage_width: WidthOption = None,
+    starts: Annotated[str | None, typer.Option(
+        help="'x,y;x,y;...' [m], one per robot; default: spread over the floor.")] = None,
+    speed: Annotated[str, typer.Option(
+        help="Sim speed: a factor of real time, or 'max' (lockstep).")] = "max",
+    out_dir: Annotated[Path | None, typer.Option(
+        "--out", help="Run record directory; default runs/fleet-<time>.")] = None,
+    config: Annotated[Path | None, typer.Option(
+        help="Scenario YAML (seed, method, rule, max_sim_s, sim: lidar/obstacles/faults).")]
+        = None,
+) -> None:
+    """Start coordinator, simulator and one agent per robot; cover the floor; report."""
+    import yaml
+
+    from fleet.fleet_scenario import FleetScenario
+    from fleet.fleet_world import build_world, spread_start_poses
+    from fleet.scenario import sim_config_from_dict
+    from fleet.sim_clock import parse_speed
+    from fleet.up import supervise
+
+    robot = robot_spec(robot_radius, coverage_width)
+    if robots < 1:
+        fail(f"--robots must be at least 1, got {robots}")
+    speed_value = guarded(lambda: parse_speed(speed))
+    extra: dict = {}
+    if config is not None:
+        try:
+            extra = yaml.safe_load(config.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            fail(f"{config}: cannot read the scenario ({str(exc).splitlines()[0]})")
+        if not isinstance(extra, dict):
+            fail(f"{config}: a scenario is a YAML mapping")
+        guarded(lambda: sim_config_from_dict(extra.get("sim")))
+    occ = guarded(lambda: load_map(map_path))
+    if starts:
+        poses = [(x, y, 0.0) for x, y in guarded(lambda: parse_starts(starts))]
+        if len(poses) != robots:
+            fail(f"--robots {robots} needs {robots} starts, got {len(poses)}")
+        guarded(lambda: build_world(occ, robot, poses[0][:2]))
+    else:
+        world = guarded(lambda: build_world(occ, robot, "center"))
+        poses = guarded(lambda: spread_start_poses(world, robots))
+    out_dir = out_dir or Path("runs") / f"fleet-{datetime.now():%Y%m%d-%H%M%S}"
+    allowed = {"seed", "method", "rule", "max_sim_s", "sim"}
+    unknown = set(extra) - allowed
+    if unknown:
+        fail(f"{config}: unknown scenario keys {sorted(unknown)}; use {sorted(allowed)}")
+    scenario = FleetScenario(
+        fleet=f"f{os.getpid()}", map=str(map_path.resolve()),
+        robots={f"robot_{i + 1}": {"start": list(p)} for i, p in enumerate(poses)},
+        robot_radius_m=robot_radius, coverage_width_m=coverage_width, speed=speed_value,
+        out=str(out_dir.resolve()), **extra)
+    err.print(f"fleet of {robots} on {map_path.name}, run record {out_dir}")
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), console=err) as progress:
+        task = progress.add_task("coverage", total=100.0, info="starting")
+
+        def on_progress(msg) -> None:
+            modes = " ".join(f"{r[-1]}:{v['mode'][:4]}" for r, v in sorted(msg.robots.items()))
+            progress.update(task, completed=msg.coverage_pct,
+                            info=f"{msg.coverage_pct:5.1f} %  sim {msg.t:7.1f} s  {modes}")
+
+        try:
+            code = supervise(scenario, out_dir, on_progress)
+        except KeyboardInterrupt:
+            code = 130
+    record = out_dir / "run.json"
+    if record.exists():
+        import json
+
+        metrics = json.loads(record.read_text())["metrics"]
+        table = Table(title=f"fleet of {robots}: {map_path.name}")
+        table.add_column("robot")
+        for col in ("coverage %", "path m", "turns", "overlap %", "makespan s"):
+            table.add_column(col, justify="right")
+        rows = [("fleet", metrics), *sorted(metrics["robots"].items())]
+        for name, m in rows:
+            table.add_row(name, f"{m.get('coverage_pct', 0):.1f}",
+                          f"{m.get('path_length_m', 0):.1f}", str(m.get("turns", 0)),
+                          f"{m.get('overlap_pct', 0):.1f}", f"{m.get('makespan_s', 0):.1f}")
+        out.print(table)
+    out.print(f"run record: {out_dir}")
+    raise typer.Exit(0 if code == 0 else 1)
 
 
 def main() -> None:

@@ -119,7 +119,8 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
             st = states[r]
             if r not in book.alive:
                 continue
-            command, covered = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions)
+            command, covered = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions,
+                                          st.nearest)
             commands[r] = command
             newly += covered
         fresh = book.merge(newly)

@@ -12,7 +12,8 @@ Each step (fixed dt, default 50 ms) does, in this order:
    image included) or another body at its current place is stopped at contact: the
    robot stops there with zero velocity and a collision event is logged.  Bodies
    therefore never overlap and nothing passes through anything;
-4. odometry (optionally noisy) and lidar scans (``fleet.lidar``) are taken.
+4. odometry (optionally noisy), a proximity reading (the offset to the nearest other
+   body within NEAR_RANGE_M) and lidar scans (``fleet.lidar``) are taken.
 
 All randomness comes from the generator made in ``reset(seed)``: the same seed, starts
 and commands give the same states at every step.
@@ -32,6 +33,7 @@ from fleet.lidar import LidarSpec, scan
 from fleet.maps import OccupancyMap
 
 CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
+NEAR_RANGE_M = 1.0  # robots sense the nearest other body within this range (proximity)
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,7 @@ class RobotState:
     collisions: int = 0
     odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scan: np.ndarray | None = None
+    nearest: tuple[float, float] | None = None  # (dx, dy) [m] to the nearest body in range
 
 
 @dataclass(frozen=True)
@@ -317,6 +320,14 @@ class Simulator:
             self._obstacle_on[i] = True
 
     def _sense(self) -> None:
+        for rid, st in self.states.items():
+            best, offset = NEAR_RANGE_M, None
+            for _, centre, _ in self._bodies_except(rid):
+                dx, dy = float(centre[0] - st.x), float(centre[1] - st.y)
+                d = math.hypot(dx, dy)
+                if d < best:
+                    best, offset = d, (dx, dy)
+            st.nearest = offset
         spec = self.config.lidar
         if spec is None:
             return

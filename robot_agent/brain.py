@@ -80,6 +80,7 @@ class AgentBrain:
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.pending_resume: tuple[int, int] | None = None
         self.bumps = 0
+        self.near: tuple[float, float] | None = None
         self.mode = "starting"
 
     # -- inputs from the bus ---------------------------------------------------------
@@ -104,10 +105,14 @@ class AgentBrain:
             self.peers[robot] = PeerView(cell, heading_to, rank, x, y)
 
     def _peer_ahead(self, x: float, y: float, theta: float) -> bool:
-        """A peer close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on."""
+        """A body close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on.
+
+        Bodies: the proximity reading of the robot (``near``) and the peers' positions."""
         reach = 2 * self.world.floor.robot.radius_m + GUARD_M
-        for p in self.peers.values():
-            dx, dy = p.x - x, p.y - y
+        offsets = [(p.x - x, p.y - y) for p in self.peers.values()]
+        if self.near is not None:
+            offsets.append(self.near)
+        for dx, dy in offsets:
             d = float(np.hypot(dx, dy))
             if np.isfinite(d) and d < reach:
                 bearing = np.arctan2(dy, dx) - theta
@@ -225,13 +230,16 @@ class AgentBrain:
 
     # -- the control tick ------------------------------------------------------------
     def tick(self, x: float, y: float, theta: float, v: float = 0.0, omega: float = 0.0,
-             collisions: int = 0) -> tuple[tuple[float, float], list[int]]:
+             collisions: int = 0, near: tuple[float, float] | None = None
+             ) -> tuple[tuple[float, float], list[int]]:
         """(command (v [m/s], omega [rad/s]), newly covered cells) for this tick.
 
         ``collisions`` is the robot's collision count so far: a new bump abandons the
-        current move (its cell is avoided for a while) instead of pushing on.
+        current move (its cell is avoided for a while) instead of pushing on.  ``near``
+        is the proximity reading: the offset [m] to the nearest other body, if any.
         """
         newly: list[int] = []
+        self.near = near
         bumped = collisions > self.bumps
         self.bumps = collisions
         if bumped and self.follower is not None:

@@ -8,6 +8,8 @@ joins it with the fleet runtime.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -16,6 +18,30 @@ from fleet.cli import plan
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="One robot of the coverage fleet.")
 app.command("plan")(plan)
+
+
+@app.command("run")
+def run(
+    scenario_path: Annotated[Path, typer.Option("--scenario", help="Fleet scenario JSON.")],
+    robot_id: Annotated[str, typer.Option("--id", help="Robot id, e.g. robot_1.")],
+    connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
+        "tcp/127.0.0.1:7447",
+) -> None:
+    """Run this robot's agent on the bus: plan its region, drive it, report coverage."""
+    import logging
+    import signal
+    import threading
+
+    from fleet.cli import guarded
+    from fleet.fleet_scenario import load_fleet_scenario
+    from robot_agent.agent_process import run_agent
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    raise typer.Exit(guarded(lambda: run_agent(scenario, robot_id, [connect], stop)))
 
 
 @app.callback()

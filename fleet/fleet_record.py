@@ -1,0 +1,87 @@
+"""The run record of a fleet run (format ``fleet-run/1``, see ``fleet.run_record``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fleet.coverage_book import CoverageBook
+from fleet.fleet_scenario import FleetScenario
+from fleet.fleet_world import FleetWorld
+from fleet.footprint import coverage_radius_px
+from fleet.metrics import overlap_pct, path_length, swept_mask, turns_and_rotation
+from fleet.render import coverage_picture, save_picture
+from fleet.run_record import write_run_json, write_trajectories
+
+
+def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],
+                  book: CoverageBook, makespan_s: float) -> dict:
+    """Fleet metrics over the union of the robots' sweeps, and per robot."""
+    occ = world.floor.occ
+    cover = coverage_radius_px(world.floor.robot.width_m, occ.resolution_m)
+    width = world.floor.robot.width_m
+    union = np.zeros(occ.shape, dtype=bool)
+    robots = {}
+    total_length = 0.0
+    for r, traj in trajectories.items():
+        if len(traj) == 0:
+            robots[r] = {"path_length_m": 0.0}
+            continue
+        rows, cols = occ.world_to_pixel(traj[:, 1], traj[:, 2])
+        swept = swept_mask(occ.shape, np.column_stack([rows, cols]), cover) & \
+            world.measured_floor
+        union |= swept
+        length = path_length(traj[:, 1:3])
+        total_length += length
+        turns, rotation = turns_and_rotation(traj[:, 1:3])
+        cells = [world.cell_of(x, y) for x, y in traj[:, 1:3]]
+        visits = [c for i, c in enumerate(cells) if c >= 0 and (i == 0 or c != cells[i - 1])]
+        robots[r] = {
+            "coverage_pct": 100.0 * float(swept.sum()) / max(int(world.measured_floor.sum()), 1),
+            "path_length_m": length, "turns": turns, "rotation_rad": rotation,
+            "overlap_pct": overlap_pct(visits) if visits else 0.0,
+            "makespan_s": float(traj[-1, 0]),
+        }
+    covered_m2 = float(union.sum()) * occ.resolution_m**2
+    return {
+        "coverage_pct": 100.0 * float(union.sum()) / max(int(world.measured_floor.sum()), 1),
+        "cell_coverage_pct": 100.0 * float(book.covered.mean()),
+        "path_length_m": total_length,
+        "turns": int(sum(m.get("turns", 0) for m in robots.values())),
+        "rotation_rad": float(sum(m.get("rotation_rad", 0.0) for m in robots.values())),
+        "overlap_pct": float(np.mean([m.get("overlap_pct", 0.0) for m in robots.values()])),
+        "redundancy": total_length * width / covered_m2 - 1.0 if covered_m2 > 0 else 0.0,
+        "makespan_s": makespan_s,
+        "planning_s": 0.0,
+        "robots": robots,
+    }
+
+
+def write_fleet_record(out: Path, scenario: FleetScenario, world: FleetWorld,
+                       trajectories: dict[str, np.ndarray], book: CoverageBook,
+                       completed: bool, makespan_s: float) -> dict:
+    """run.json, trajectories.csv and coverage.png of a fleet run; returns the metrics."""
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = fleet_metrics(world, trajectories, book, makespan_s)
+    write_run_json(
+        out / "run.json", map_path=scenario.map, robot_radius_m=scenario.robot_radius_m,
+        coverage_width_m=world.floor.robot.width_m,
+        robots={r: {"start": list(scenario.start(r))} for r in scenario.robot_ids},
+        params={"mode": "fleet", "rule": scenario.rule, "method": scenario.method,
+                "speed": scenario.speed, "seed": scenario.seed, "sim": scenario.sim,
+                "lost": sorted(set(scenario.robot_ids) - book.alive)},
+        metrics=metrics, completed=completed)
+    write_trajectories(out / "trajectories.csv",
+                       {r: t for r, t in trajectories.items() if len(t)})
+    occ = world.floor.occ
+    paths = []
+    union = np.zeros(occ.shape, dtype=bool)
+    cover = coverage_radius_px(world.floor.robot.width_m, occ.resolution_m)
+    for traj in trajectories.values():
+        if len(traj):
+            rows, cols = occ.world_to_pixel(traj[:, 1], traj[:, 2])
+            paths.append(np.column_stack([rows, cols]))
+            union |= swept_mask(occ.shape, paths[-1], cover)
+    save_picture(coverage_picture(occ, world.measured_floor, union, paths), out / "coverage.png")
+    return metrics

@@ -1,0 +1,341 @@
+"""The fleet's processes on the bus: coordinator (zenoh router) and simulator.
+
+Both are thin shells over pure cores (``fleet.coverage_book``, ``fleet.simulator``):
+callbacks decode and validate every message (a bad one is logged and dropped), take
+one lock, and update the core; the main loop does the timed work.
+
+Coordinator recipe: (1) load map and scenario (2) decompose the floor into regions
+(3) serve and publish assignments (4) host the coverage map: merge deltas, publish
+snapshots, answer queries (5) watch liveliness: a lost agent's cells go to the others,
+an idle one gets part of the remaining work (6) when every cell is covered, hand out
+floor-completion points, then announce completion (7) write the run record.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from fleet import bus
+from fleet.coverage_book import CoverageBook
+from fleet.fleet_loop import REBALANCE_COOLDOWN_S, completion_points
+from fleet.fleet_scenario import FleetScenario
+from fleet.fleet_world import build_world
+from fleet.maps import load_map
+from fleet.scenario import sim_config_from_dict
+from fleet.sim_clock import SimClock
+from fleet.simulator import SimRobot, Simulator
+
+log = logging.getLogger("fleet")
+TRAJECTORY_BATCH_TICKS = 20  # the simulator sends the coordinator its rows every 1 s
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+def _decode(sample, kind):
+    try:
+        return bus.decode(sample.payload.to_bytes(), kind)
+    except bus.MessageError as exc:
+        log.warning("dropped a message on %s: %s", sample.key_expr, exc)
+        return None
+
+
+def wait_for_token(session, key: str, deadline_s: float) -> bool:
+    """Wait until a liveliness token on ``key`` exists (history included)."""
+    seen = threading.Event()
+
+    def on_token(sample):
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.set()
+
+    sub = session.liveliness().declare_subscriber(key, on_token, history=True)
+    try:
+        return seen.wait(deadline_s)
+    finally:
+        sub.undeclare()
+
+
+def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.Event,
+                    write_record) -> int:
+    """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when complete."""
+    f = scenario.fleet
+    occ = load_map(scenario.map)  # (1)
+    first = scenario.start(scenario.robot_ids[0])
+    world = build_world(occ, scenario.robot, (first[0], first[1]))
+    robots = scenario.robot_ids
+    book = CoverageBook(world, robots, scenario.method)
+    lock = threading.Lock()
+    rows: dict[str, list[tuple[float, float, float, float]]] = {r: [] for r in robots}
+    last_t: dict[str, float] = {}
+    modes: dict[str, bus.IntentMsg] = {}
+    positions = {r: world.cell_of(*scenario.start(r)[:2]) for r in robots}
+    book.partition(positions)  # (2)
+    with zenoh.open(bus.session_config("router", listen=listen)) as session:
+        pubs = {r: session.declare_publisher(bus.assign_key(f, r), congestion_control=BLOCK,
+                                             express=True) for r in robots}
+        visits_pubs = {r: session.declare_publisher(bus.visits_key(f, r),
+                                                    congestion_control=BLOCK)
+                       for r in robots}
+        map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
+        progress_pub = session.declare_publisher(bus.key(f, "progress"))
+        done_pub = session.declare_publisher(bus.key(f, "done"), congestion_control=BLOCK)
+
+        def assignment(r: str) -> bus.AssignmentMsg:
+            return bus.AssignmentMsg(r, book.revision, book.cells_of(r))
+
+        def publish_assignments() -> None:
+            for r in robots:
+                if r in book.alive:
+                    pubs[r].put(assignment(r).encode())
+
+        def on_assign_query(query) -> None:  # (3)
+            try:
+                r = bus.robot_of(str(query.key_expr))
+            except bus.MessageError:
+                return
+            with lock:
+                if r in robots:
+                    query.reply(bus.assign_key(f, r), assignment(r).encode())
+
+        def snapshot() -> bus.CoverageMapMsg:
+            t = max(last_t.values(), default=0.0)
+            return bus.CoverageMapMsg(world.n_cells, [int(c) for c in np.nonzero(book.covered)[0]],
+                                      t)
+
+        def on_map_query(query) -> None:
+            with lock:
+                query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
+
+        def on_delta(sample) -> None:  # (4)
+            msg = _decode(sample, bus.CoverageDeltaMsg)
+            if msg is not None:
+                with lock:
+                    book.merge(msg.cells)
+
+        final = threading.Event()
+
+        def on_trajectory(sample) -> None:
+            msg = _decode(sample, bus.TrajectoryMsg)
+            if msg is None:
+                return
+            with lock:
+                for r, batch in msg.rows.items():
+                    if r not in rows or not isinstance(batch, list):
+                        continue
+                    good = [tuple(float(v) for v in row) for row in batch
+                            if isinstance(row, list) and len(row) == 4 and all(
+                                isinstance(v, int | float) and not isinstance(v, bool)
+                                for v in row)]
+                    rows[r].extend(good)
+                    if good:
+                        last_t[r] = good[-1][0]
+                        cell = world.cell_of(good[-1][1], good[-1][2])
+                        if cell >= 0:
+                            positions[r] = cell
+            if msg.final:
+                final.set()
+
+        def on_intent(sample) -> None:
+            msg = _decode(sample, bus.IntentMsg)
+            if msg is not None and msg.robot in rows:
+                with lock:
+                    modes[msg.robot] = msg
+                    if msg.cell >= 0:
+                        positions[msg.robot] = msg.cell
+
+        lost: list[str] = []
+
+        def on_alive(sample) -> None:  # (5)
+            if sample.kind != zenoh.SampleKind.DELETE:
+                return
+            try:
+                r = bus.robot_of(str(sample.key_expr))
+            except bus.MessageError:
+                return
+            with lock:
+                lost.append(r)
+
+        subs = [
+            session.declare_queryable(bus.key(f, "assign", "*"), on_assign_query),
+            session.declare_queryable(bus.key(f, "coverage", "map"), on_map_query),
+            session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
+            session.declare_subscriber(bus.key(f, "sim", "trajectory"), on_trajectory),
+            session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
+            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"), on_alive),
+        ]
+        ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
+        log.info("coordinator ready: %d cells, %d robots", world.n_cells, len(robots))
+        completing = False
+        last_rebalance = -np.inf
+        last_publish = 0.0
+        reason = "stopped"
+        while not stop.is_set():
+            time.sleep(0.02)
+            with lock:
+                t = max(last_t.values(), default=0.0)
+                for r in lost:
+                    if r in book.alive:
+                        body = positions.get(r, -1)
+                        book.robot_lost(r, {k: v for k, v in positions.items() if k != r},
+                                        body)
+                        log.info("t=%.1f %s lost: its cells go to the others", t, r)
+                        publish_assignments()
+                lost.clear()
+                alive = [r for r in robots if r in book.alive]
+                idle = any(modes.get(r) is not None and modes[r].mode == "idle" for r in alive)
+                if (idle and not completing and t - last_rebalance >= REBALANCE_COOLDOWN_S
+                        and book.rebalance_if_idle(positions)):
+                    last_rebalance = t
+                    publish_assignments()
+                if book.complete and not completing:  # (6)
+                    completing = True
+                    plan = completion_points(world, rows, book)
+                    for r, points in plan.items():
+                        visits_pubs[r].put(bus.VisitsMsg(r, points.tolist()).encode())
+                    log.info("t=%.1f cells covered; %d completion points", t,
+                             sum(len(p) for p in plan.values()))
+                    completing_since = time.monotonic()
+                if completing and time.monotonic() - completing_since > 0.5 and all(
+                        modes.get(r) is not None and modes[r].visits == 0
+                        and modes[r].mode in ("idle", "waiting") for r in alive):
+                    reason = "complete"
+                    break
+                if t >= scenario.max_sim_s:
+                    reason = "time limit"
+                    break
+                if time.monotonic() - last_publish > 0.2:
+                    last_publish = time.monotonic()
+                    map_pub.put(snapshot().encode())
+                    progress_pub.put(bus.ProgressMsg(
+                        t, book.coverage_pct, int(book.covered.sum()), world.n_cells,
+                        {r: {"mode": modes[r].mode if r in modes else "starting",
+                             "alive": r in book.alive} for r in robots}).encode())
+        with lock:
+            t = max(last_t.values(), default=0.0)
+            done_pub.put(bus.DoneMsg(reason, t).encode())
+            log.info("t=%.1f run over: %s", t, reason)
+        final.wait(5.0)  # the simulator's last rows
+        with lock:
+            write_record(world, {r: np.array(v).reshape(-1, 4) for r, v in rows.items()},
+                         book, reason == "complete", t)  # (7)
+        ready.undeclare()
+        for s in subs:
+            s.undeclare()
+    return 0 if reason == "complete" else 1
+
+
+def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
+            reply_timeout_s: float = 2.0) -> int:
+    """Simulate the fleet's robots on the bus until the coordinator says done."""
+    f = scenario.fleet
+    occ = load_map(scenario.map)
+    robots = scenario.robot_ids
+    sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots},
+                    sim_config_from_dict(scenario.sim))
+    states = sim.reset(scenario.seed, {r: scenario.start(r) for r in robots})
+    lock = threading.Lock()
+    got = threading.Condition(lock)
+    commands: dict[str, bus.CommandMsg] = {}
+    alive_agents: set[str] = set()
+    current = [0]  # the tick whose commands are awaited
+    done = threading.Event()
+    with zenoh.open(bus.session_config("client", connect=connect)) as session:
+        pubs = {r: session.declare_publisher(bus.state_key(f, r), congestion_control=BLOCK,
+                                             express=True) for r in robots}
+
+        def waiting_for() -> bool:
+            """Some live agent has not answered the current tick yet."""
+            return any(r in alive_agents and states[r].alive and
+                       (r not in commands or commands[r].tick < current[0]) for r in robots)
+
+        def on_cmd(sample) -> None:
+            msg = _decode(sample, bus.CommandMsg)
+            if msg is not None and msg.robot in pubs:
+                with got:
+                    commands[msg.robot] = msg
+                    if not waiting_for():  # wake the loop once, when the tick is complete
+                        got.notify_all()
+
+        def on_alive(sample) -> None:
+            try:
+                r = bus.robot_of(str(sample.key_expr))
+            except bus.MessageError:
+                return
+            with got:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    alive_agents.add(r)
+                else:
+                    alive_agents.discard(r)
+                got.notify_all()
+
+        subs = [
+            session.declare_subscriber(bus.key(f, "robot", "*", "cmd"), on_cmd),
+            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
+                                                    on_alive, history=True),
+            session.declare_subscriber(bus.key(f, "done"), lambda s: done.set()),
+        ]
+        token = session.liveliness().declare_token(bus.alive_key(f, "sim"))
+        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
+            log.error("no coordinator on %s after 60 s", connect)
+            return 2
+        deadline = time.monotonic() + 60.0
+        with got:
+            while not set(robots) <= alive_agents and time.monotonic() < deadline:
+                got.wait(0.1)
+        traj_pub = session.declare_publisher(bus.key(f, "sim", "trajectory"),
+                                             congestion_control=BLOCK)
+        batch: dict[str, list[list[float]]] = {r: [] for r in robots}
+
+        def flush(final: bool = False) -> None:
+            traj_pub.put(bus.TrajectoryMsg({r: v for r, v in batch.items()}, final).encode())
+            for v in batch.values():
+                v.clear()
+
+        clock = SimClock(scenario.speed)
+        tick = 0
+        waited = 0.0
+        started = time.monotonic()
+        while not stop.is_set() and not done.is_set():
+            if tick and tick % 2000 == 0:
+                wall = time.monotonic() - started
+                log.info("tick %d: %.2f ms per tick, %.2f ms waiting for agents, %.1fx real "
+                         "time", tick, 1e3 * wall / tick, 1e3 * waited / tick, sim.t / wall)
+            for r in robots:
+                st = states[r]
+                batch[r].append([st.t, st.x, st.y, st.theta])
+            if tick % TRAJECTORY_BATCH_TICKS == 0:
+                flush()
+            for r in robots:
+                st = states[r]
+                near = st.nearest or (bus.NO_BODY, bus.NO_BODY)
+                pubs[r].put(bus.RobotStateMsg(r, tick, st.t, st.x, st.y, st.theta, st.v,
+                                              st.omega, st.alive, st.collisions,
+                                              *near).encode())
+            t_wait = time.monotonic()
+            with got:
+                current[0] = tick
+                if scenario.speed is None:  # lockstep: every live agent answers this tick
+                    until = time.monotonic() + reply_timeout_s
+                    while time.monotonic() < until and not done.is_set() and waiting_for():
+                        got.wait(0.05)
+                step = {r: (m.v, m.omega) for r, m in commands.items()
+                        if m.tick == tick or scenario.speed is not None}
+            waited += time.monotonic() - t_wait
+            states = sim.step(step)
+            tick += 1
+            clock.wait_until(sim.t)
+        flush(final=True)
+        token.undeclare()
+        for s in subs:
+            s.undeclare()
+    return 0
+
+
+def default_out(path: str) -> Path:
+    out = Path(path)
+    out.mkdir(parents=True, exist_ok=True)
+    return out

@@ -1,0 +1,116 @@
+"""`fleet up`: start coordinator, simulator and one agent per robot; supervise them.
+
+Every part is a separate OS process started with ``subprocess`` (never a fork after a
+zenoh session exists), each in its own session (process group).  The supervisor
+follows the run on the bus (progress messages) and stops every process when the
+coordinator has finished, on Ctrl-C, or when any part fails.  No process outlives it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from fleet import bus
+from fleet.fleet_scenario import FleetScenario
+
+
+def free_port() -> int:
+    """A TCP port on loopback that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def part_commands(scenario_path: Path, scenario: FleetScenario,
+                  endpoint: str) -> dict[str, list[str]]:
+    py = sys.executable
+    parts = {"coordinator": [py, "-m", "fleet.cli", "coordinator", "--scenario",
+                             str(scenario_path), "--listen", endpoint],
+             "sim": [py, "-m", "fleet.cli", "sim", "--scenario", str(scenario_path),
+                     "--connect", endpoint]}
+    for r in scenario.robot_ids:
+        parts[r] = [py, "-m", "robot_agent.cli", "run", "--scenario", str(scenario_path),
+                    "--id", r, "--connect", endpoint]
+    return parts
+
+
+def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> None:
+    """SIGTERM every part's process group, then SIGKILL what is still there."""
+    for p in procs.values():
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for p in procs.values():
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(max(deadline - time.monotonic(), 0.01))
+    for p in procs.values():
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+
+
+def supervise(scenario: FleetScenario, out: Path, on_progress=None,
+              log_dir: Path | None = None) -> int:
+    """Run the fleet to its end; returns the coordinator's exit code (0 = complete)."""
+    out.mkdir(parents=True, exist_ok=True)
+    scenario_path = out / "scenario.json"
+    scenario.save(scenario_path)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    log_dir = log_dir or out
+    procs: dict[str, subprocess.Popen] = {}
+    logs = []
+    progress_stop = threading.Event()
+    watcher = None
+    try:
+        for name, cmd in part_commands(scenario_path, scenario, endpoint).items():
+            log = (log_dir / f"{name}.log").open("w")
+            logs.append(log)
+            procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                           stdin=subprocess.DEVNULL, start_new_session=True)
+        if on_progress is not None:
+            watcher = threading.Thread(target=_watch_progress,
+                                       args=(scenario.fleet, endpoint, on_progress,
+                                             progress_stop), daemon=True)
+            watcher.start()
+        while True:
+            code = procs["coordinator"].poll()
+            if code is not None:
+                return code
+            failed = [n for n, p in procs.items() if n != "coordinator" and p.poll() not in
+                      (None, 0)]
+            if failed:
+                stop_all({"coordinator": procs["coordinator"]}, grace_s=10.0)
+                return 3
+            time.sleep(0.1)
+    finally:
+        progress_stop.set()
+        if watcher is not None:
+            watcher.join(timeout=3.0)
+        stop_all(procs)
+        for log in logs:
+            log.close()
+
+
+def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Event) -> None:
+    import zenoh
+
+    def on_sample(sample) -> None:
+        try:
+            msg = bus.decode(sample.payload.to_bytes(), bus.ProgressMsg)
+        except bus.MessageError:
+            return
+        on_progress(msg)
+
+    with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+        sub = session.declare_subscriber(bus.key(fleet, "progress"), on_sample)
+        stop.wait()
+        sub.undeclare()

@@ -1,0 +1,145 @@
+"""The robot agent process: an ``AgentBrain`` wired to the bus.
+
+It declares its liveliness token, waits for the coordinator's ready token, fetches its
+region, and then answers every state of its robot with a command (same tick), its
+newly covered cells and its intent.  Peers' states and intents, everyone's coverage
+deltas, coverage snapshots, new assignments and completion points update the brain.
+Bad messages are logged and dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import zenoh
+
+from fleet import bus
+from fleet.fleet_scenario import FleetScenario
+from fleet.fleet_world import build_world
+from fleet.maps import load_map
+from fleet.runtime import wait_for_token
+from robot_agent.brain import AgentBrain
+
+log = logging.getLogger("robot_agent")
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+def _decode(sample, kind):
+    try:
+        return bus.decode(sample.payload.to_bytes(), kind)
+    except bus.MessageError as exc:
+        log.warning("dropped a message on %s: %s", sample.key_expr, exc)
+        return None
+
+
+def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
+              stop: threading.Event) -> int:
+    f = scenario.fleet
+    if robot not in scenario.robots:
+        raise ValueError(f"robot {robot!r} is not in the scenario ({', '.join(scenario.robots)})")
+    occ = load_map(scenario.map)
+    first = scenario.start(scenario.robot_ids[0])
+    world = build_world(occ, scenario.robot, (first[0], first[1]))
+    ranks = {r: i for i, r in enumerate(scenario.robot_ids)}
+    brain = AgentBrain(world, robot, ranks[robot], rule=scenario.rule)
+    lock = threading.Lock()
+    done = threading.Event()
+    with zenoh.open(bus.session_config("client", connect=connect)) as session:
+        cmd_pub = session.declare_publisher(bus.cmd_key(f, robot), congestion_control=BLOCK,
+                                            express=True)
+        delta_pub = session.declare_publisher(bus.key(f, "coverage", "delta"),
+                                              congestion_control=BLOCK, express=True)
+        intent_pub = session.declare_publisher(bus.intent_key(f, robot),
+                                               congestion_control=BLOCK, express=True)
+
+        sent: list[tuple | None] = [None]
+        spent = [0.0]
+
+        def on_state(sample) -> None:
+            msg = _decode(sample, bus.RobotStateMsg)
+            if msg is None or msg.robot != robot:
+                return
+            near = None if msg.near_dx >= bus.NO_BODY else (msg.near_dx, msg.near_dy)
+            t0 = time.perf_counter()
+            with lock:
+                command, covered = brain.tick(msg.x, msg.y, msg.theta, msg.v, msg.omega,
+                                              msg.collisions, near)
+                spent[0] += time.perf_counter() - t0
+                if msg.tick % 2000 == 0 and msg.tick:
+                    log.info("%s: tick %d, planning and control %.3f ms per tick", robot,
+                             msg.tick, 1e3 * spent[0] / msg.tick)
+                intent = (max(brain.state.cell, 0), brain.heading_to, brain.mode,
+                          len(brain.visits))
+                try:
+                    cmd_pub.put(bus.CommandMsg(robot, msg.tick, *command).encode())
+                    if covered:
+                        delta_pub.put(bus.CoverageDeltaMsg(robot, covered).encode())
+                    # Intents go out when they change (and every second, as a heartbeat).
+                    if intent != sent[0] or msg.tick % 20 == 0:
+                        sent[0] = intent
+                        intent_pub.put(bus.IntentMsg(
+                            robot, intent[0], [intent[1]] if intent[1] >= 0 else [],
+                            intent[2], intent[3], msg.x, msg.y).encode())
+                except zenoh.ZError:  # the session is closing: the run is over
+                    pass
+
+        def on_intent(sample) -> None:
+            msg = _decode(sample, bus.IntentMsg)
+            if msg is None or msg.robot == robot:
+                return
+            with lock:
+                brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
+                           ranks.get(msg.robot, -1), msg.x, msg.y)
+
+        def on_delta(sample) -> None:
+            msg = _decode(sample, bus.CoverageDeltaMsg)
+            if msg is not None:
+                with lock:
+                    brain.merge_coverage(msg.cells)
+
+        def on_map(sample) -> None:
+            msg = _decode(sample, bus.CoverageMapMsg)
+            if msg is not None:
+                with lock:
+                    brain.merge_coverage(msg.cells)
+
+        def on_assign(sample) -> None:
+            msg = _decode(sample, bus.AssignmentMsg)
+            if msg is not None and msg.robot == robot:
+                with lock:
+                    brain.assign(msg.cells, msg.revision)
+
+        def on_visits(sample) -> None:
+            msg = _decode(sample, bus.VisitsMsg)
+            if msg is not None and msg.robot == robot:
+                with lock:
+                    brain.visit(msg.points)
+
+        subs = [
+            session.declare_subscriber(bus.state_key(f, robot), on_state),
+            session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
+            session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
+            session.declare_subscriber(bus.key(f, "coverage", "map"), on_map),
+            session.declare_subscriber(bus.assign_key(f, robot), on_assign),
+            session.declare_subscriber(bus.visits_key(f, robot), on_visits),
+            session.declare_subscriber(bus.key(f, "done"), lambda s: done.set()),
+        ]
+        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
+            log.error("%s: no coordinator on %s after 60 s", robot, connect)
+            return 2
+        for reply in session.get(bus.assign_key(f, robot)):
+            if reply.ok is not None:
+                on_assign(reply.ok)
+        for reply in session.get(bus.key(f, "coverage", "map")):
+            if reply.ok is not None:
+                on_map(reply.ok)
+        token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
+        log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
+        while not stop.is_set() and not done.is_set():
+            done.wait(0.1)
+        token.undeclare()
+        for s in subs:
+            s.undeclare()
+    return 0
