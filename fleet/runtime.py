@@ -33,6 +33,7 @@ from fleet.simulator import SimRobot, Simulator
 
 log = logging.getLogger("fleet")
 TRAJECTORY_BATCH_TICKS = 20  # the simulator sends the coordinator its rows every 1 s
+STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
@@ -170,6 +171,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
         log.info("coordinator ready: %d cells, %d robots", world.n_cells, len(robots))
         completing = False
+        progress_mark = [0, 0.0]  # covered cells, sim time they were reached
         last_rebalance = -np.inf
         last_publish = 0.0
         reason = "stopped"
@@ -203,6 +205,16 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                         modes.get(r) is not None and modes[r].visits == 0
                         and modes[r].mode in ("idle", "waiting") for r in alive):
                     reason = "complete"
+                    break
+                covered_now = int(book.covered.sum())
+                if covered_now != progress_mark[0]:
+                    progress_mark[:] = [covered_now, t]
+                elif not completing and t - progress_mark[1] > STALL_S and all(
+                        modes.get(r) is not None and modes[r].mode in ("waiting", "idle")
+                        for r in alive):
+                    reason = "stalled"
+                    log.warning("t=%.1f no new coverage for %.0f s: %d cells unreachable",
+                                t, STALL_S, world.n_cells - covered_now)
                     break
                 if t >= scenario.max_sim_s:
                     reason = "time limit"
@@ -276,7 +288,9 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
             session.declare_subscriber(bus.key(f, "robot", "*", "cmd"), on_cmd),
             session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
                                                     on_alive, history=True),
-            session.declare_subscriber(bus.key(f, "done"), lambda s: done.set()),
+            session.declare_subscriber(
+                bus.key(f, "done"),
+                lambda s: done.set() if _decode(s, bus.DoneMsg) is not None else None),
         ]
         token = session.liveliness().declare_token(bus.alive_key(f, "sim"))
         if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):

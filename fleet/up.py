@@ -58,24 +58,38 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> None:
         p.wait()
 
 
-def supervise(scenario: FleetScenario, out: Path, on_progress=None,
-              log_dir: Path | None = None) -> int:
-    """Run the fleet to its end; returns the coordinator's exit code (0 = complete)."""
+def launch(scenario: FleetScenario, out: Path) -> tuple[dict[str, subprocess.Popen], str]:
+    """Write the scenario into ``out`` and start every part; returns (processes, endpoint).
+
+    Each part logs to ``out/<part>.log``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     scenario_path = out / "scenario.json"
     scenario.save(scenario_path)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log_dir = log_dir or out
     procs: dict[str, subprocess.Popen] = {}
-    logs = []
+    try:
+        for name, cmd in part_commands(scenario_path, scenario, endpoint).items():
+            with (out / f"{name}.log").open("w") as log:
+                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                               stdin=subprocess.DEVNULL,
+                                               start_new_session=True)
+    except BaseException:
+        stop_all(procs)
+        raise
+    return procs, endpoint
+
+
+def supervise(scenario: FleetScenario, out: Path, on_progress=None) -> int:
+    """Run the fleet to its end; returns the coordinator's exit code (0 = complete).
+
+    A lost agent is the coordinator's business (its work goes to the others); a
+    coordinator or simulator that fails ends the run.
+    """
+    procs, endpoint = launch(scenario, out)
     progress_stop = threading.Event()
     watcher = None
     try:
-        for name, cmd in part_commands(scenario_path, scenario, endpoint).items():
-            log = (log_dir / f"{name}.log").open("w")
-            logs.append(log)
-            procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                           stdin=subprocess.DEVNULL, start_new_session=True)
         if on_progress is not None:
             watcher = threading.Thread(target=_watch_progress,
                                        args=(scenario.fleet, endpoint, on_progress,
@@ -85,9 +99,7 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
             code = procs["coordinator"].poll()
             if code is not None:
                 return code
-            failed = [n for n, p in procs.items() if n != "coordinator" and p.poll() not in
-                      (None, 0)]
-            if failed:
+            if procs["sim"].poll() not in (None, 0):
                 stop_all({"coordinator": procs["coordinator"]}, grace_s=10.0)
                 return 3
             time.sleep(0.1)
@@ -96,8 +108,6 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
         if watcher is not None:
             watcher.join(timeout=3.0)
         stop_all(procs)
-        for log in logs:
-            log.close()
 
 
 def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Event) -> None:

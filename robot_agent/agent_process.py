@@ -87,7 +87,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         def on_intent(sample) -> None:
             msg = _decode(sample, bus.IntentMsg)
-            if msg is None or msg.robot == robot:
+            if msg is None or msg.robot == robot or msg.robot not in ranks:
                 return
             with lock:
                 brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
@@ -111,6 +111,18 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 with lock:
                     brain.assign(msg.cells, msg.revision)
 
+        def on_peer_alive(sample) -> None:
+            if sample.kind != zenoh.SampleKind.DELETE:
+                return
+            try:
+                other = bus.robot_of(str(sample.key_expr))
+            except bus.MessageError:
+                return
+            with lock:
+                old = brain.peers.get(other)
+                if old is not None:  # its body stays where it stopped: a standing obstacle
+                    brain.peer(other, old.cell, -1, old.rank, old.x, old.y)
+
         def on_visits(sample) -> None:
             msg = _decode(sample, bus.VisitsMsg)
             if msg is not None and msg.robot == robot:
@@ -124,7 +136,11 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.key(f, "coverage", "map"), on_map),
             session.declare_subscriber(bus.assign_key(f, robot), on_assign),
             session.declare_subscriber(bus.visits_key(f, robot), on_visits),
-            session.declare_subscriber(bus.key(f, "done"), lambda s: done.set()),
+            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
+                                                    on_peer_alive),
+            session.declare_subscriber(
+                bus.key(f, "done"),
+                lambda s: done.set() if _decode(s, bus.DoneMsg) is not None else None),
         ]
         if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
             log.error("%s: no coordinator on %s after 60 s", robot, connect)

@@ -27,6 +27,7 @@ from robot_agent.controller import ControllerParams, WaypointFollower
 from robot_agent.planner import (
     PlannerState,
     ZigzagWeights,
+    _escape,
     choose_next,
     escape_path,
     lattice_inputs,
@@ -197,6 +198,23 @@ class AgentBrain:
             return [nxt]
         return escape_path(self.world.grid, self.world.grid.graph_csr(), self.state, blocked)
 
+    def _parking_route(self) -> list[int]:
+        """An idle robot whose body blocks uncovered cells (its cell and edge neighbours)
+        moves to the nearest cell where it blocks none."""
+        grid = self.world.grid
+        edges = grid.neighbours[:, ::2]
+        uncovered = ~self.known_covered
+        blocks_work = uncovered.copy()
+        has = edges >= 0
+        blocks_work |= (has & uncovered[np.where(has, edges, 0)]).any(axis=1)
+        if not blocks_work[self.state.cell]:
+            return []
+        blocked = self.blocked_cells()
+        mask = np.zeros(grid.n_cells, dtype=bool)
+        mask[sorted(blocked)] = True
+        return [int(c) for c in _escape(*grid.graph_csr(), blocks_work, mask,
+                                        np.int64(self.state.cell))]
+
     def _start_move(self, cell: int) -> None:
         self.target = cell
         points = self.world.route_xy([self.state.cell, cell], straighten=False)
@@ -296,6 +314,8 @@ class AgentBrain:
             if self.waited > self.patience_ticks:  # a peer parks by the last points
                 self.visits.pop(0)
                 self.waited = 0
+        if not self.route and not self.targets().any() and not self.visits:
+            self.route = self._parking_route()
         if not self.route:
             self.mode = "waiting" if self.targets().any() else "idle"
             return (0.0, 0.0), newly

@@ -1,0 +1,173 @@
+"""The fleet runtime end to end: real processes on loopback, real zenoh sessions.
+
+Each test starts coordinator, simulator and agents as separate processes (own process
+groups, a free port, multicast scouting off), waits on events with deadlines, and
+stops every process it started.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+from checkers import colliding_points, disk_union, reachable_floor, read_csv, to_pixel
+from conftest import SMALL_MAP
+
+from fleet import bus
+from fleet.fleet_scenario import FleetScenario
+from fleet.fleet_world import build_world, spread_start_poses
+from fleet.footprint import RobotSpec
+from fleet.maps import load_map
+from fleet.up import launch, stop_all
+
+
+def scenario_for(out: Path, k: int = 3) -> FleetScenario:
+    occ = load_map(SMALL_MAP)
+    world = build_world(occ, RobotSpec(0.15), "center")
+    poses = spread_start_poses(world, k)
+    return FleetScenario(fleet=f"t{os.getpid()}x{time.monotonic_ns() % 10**6}",
+                         map=str(SMALL_MAP), out=str(out),
+                         robots={f"robot_{i + 1}": {"start": list(p)}
+                                 for i, p in enumerate(poses)})
+
+
+def check_record(out: Path) -> dict:
+    record = json.loads((out / "run.json").read_text())
+    occ = load_map(record["map"])
+    trajs = read_csv(out / "trajectories.csv")
+    rows = np.concatenate(list(trajs.values()))
+    r, c = to_pixel(occ, rows[:, 1], rows[:, 2])
+    assert not colliding_points(occ, r, c, 3.0).any()
+    start = next(iter(trajs.values()))[0]
+    r0, c0 = to_pixel(occ, start[1:2], start[2:3])
+    floor = reachable_floor(occ, (r0[0], c0[0]), 3.0, 3.0)
+    coverage = 100.0 * (disk_union(occ.shape, r, c, 3.0) & floor).sum() / floor.sum()
+    ids = sorted(trajs)
+    by_time = [{round(t, 3): (x, y) for t, x, y, _ in trajs[i]} for i in ids]
+    for i in range(len(ids)):
+        for j in range(i + 1, len(ids)):
+            common = by_time[i].keys() & by_time[j].keys()
+            gaps = [np.hypot(by_time[i][t][0] - by_time[j][t][0],
+                             by_time[i][t][1] - by_time[j][t][1]) for t in common]
+            assert min(gaps) >= 0.30 - 1e-4  # centres never closer than two radii
+    return {"record": record, "coverage": coverage}
+
+
+def no_process_left(marker: str) -> bool:
+    out = subprocess.run(["pgrep", "-f", marker], capture_output=True, text=True)
+    return out.stdout.strip() == ""
+
+
+def test_fleet_up_covers_the_floor_and_leaves_no_process(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "fleet.cli", "up", "--robots", "3", "--map", str(SMALL_MAP),
+         "--out", str(out)], capture_output=True, text=True, timeout=600,
+        start_new_session=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "fleet" in proc.stdout and "run record" in proc.stdout
+    result = check_record(out)
+    assert result["record"]["completed"] is True
+    assert result["coverage"] >= 95.0
+    assert abs(result["coverage"] - result["record"]["metrics"]["coverage_pct"]) <= 1.0
+    assert no_process_left(str(out / "scenario.json"))
+
+
+def wait_progress(endpoint: str, fleet: str, at_least_pct: float, deadline_s: float) -> bool:
+    reached = threading.Event()
+
+    def on_progress(sample):
+        try:
+            msg = bus.decode(sample.payload.to_bytes(), bus.ProgressMsg)
+        except bus.MessageError:
+            return
+        if msg.coverage_pct >= at_least_pct:
+            reached.set()
+
+    with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+        sub = session.declare_subscriber(bus.key(fleet, "progress"), on_progress)
+        ok = reached.wait(deadline_s)
+        sub.undeclare()
+    return ok
+
+
+def wait_for_line(path: Path, text: str, deadline_s: float) -> float | None:
+    """Seconds until ``text`` shows up in the file, or None."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < deadline_s:
+        if path.exists() and text in path.read_text():
+            return time.monotonic() - t0
+        time.sleep(0.05)
+    return None
+
+
+def test_killed_agent_hands_its_cells_to_the_others(tmp_path):
+    out = tmp_path / "run"
+    scenario = scenario_for(out)
+    procs, endpoint = launch(scenario, out)
+    try:
+        assert wait_progress(endpoint, scenario.fleet, 30.0, 180.0)
+        os.killpg(procs["robot_2"].pid, signal.SIGKILL)
+        noticed = wait_for_line(out / "coordinator.log", "robot_2 lost", 3.0)
+        assert noticed is not None, "the coordinator did not notice the lost agent in 3 s"
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        result = check_record(out)
+        assert result["record"]["completed"] is True
+        assert result["record"]["params"]["lost"] == ["robot_2"]
+        assert result["coverage"] >= 95.0
+    finally:
+        stop_all(procs)
+    assert no_process_left(str(out / "scenario.json"))
+
+
+GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 1, "type": "cmd", "robot": "robot_1"}',
+           b'{"schema": 9}', json.dumps({"schema": 1, "type": "done", "reason": 3}).encode()]
+
+
+def test_garbage_on_every_key_is_logged_and_dropped(tmp_path):
+    out = tmp_path / "run"
+    scenario = scenario_for(out, k=2)
+    f = scenario.fleet
+    keys = [bus.state_key(f, "robot_1"), bus.cmd_key(f, "robot_1"),
+            bus.intent_key(f, "robot_2"), bus.key(f, "coverage", "delta"),
+            bus.key(f, "coverage", "map"), bus.assign_key(f, "robot_1"),
+            bus.visits_key(f, "robot_2"), bus.key(f, "progress"), bus.key(f, "done"),
+            bus.key(f, "sim", "trajectory")]
+    procs, endpoint = launch(scenario, out)
+    try:
+        assert wait_progress(endpoint, f, 5.0, 180.0)
+        with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+            for key in keys:
+                for payload in GARBAGE:
+                    session.put(key, payload)
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        for name, p in procs.items():
+            assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+        logs = "".join((out / f"{n}.log").read_text() for n in procs)
+        assert "dropped a message" in logs
+        assert "Traceback" not in logs
+        assert check_record(out)["record"]["completed"] is True
+    finally:
+        stop_all(procs)
+
+
+@pytest.mark.parametrize("bad", ["missing", "broken"])
+def test_bad_scenario_is_a_clean_error(tmp_path, bad):
+    path = tmp_path / "scenario.json"
+    if bad == "broken":
+        path.write_text("{not json")
+    proc = subprocess.run([sys.executable, "-m", "fleet.cli", "coordinator", "--scenario",
+                           str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "scenario" in proc.stderr and "Traceback" not in proc.stderr
