@@ -263,6 +263,15 @@ def decode(payload: bytes, expected: type[Message] | None = None) -> Message:
     return cls(**values)
 
 
+def decode_sample(sample, expected: type[Message], log) -> Message | None:
+    """Decode a zenoh sample's payload; log and return None when it is not valid."""
+    try:
+        return decode(sample.payload.to_bytes(), expected)
+    except MessageError as exc:
+        log.warning("dropped a message on %s: %s", sample.key_expr, exc)
+        return None
+
+
 def session_config(mode: str, listen: list[str] | None = None,
                    connect: list[str] | None = None, lease_ms: int = 3000):
     """A zenoh config: multicast scouting off, a short lease, clients wait for the router."""

@@ -37,14 +37,6 @@ STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run i
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
-def _decode(sample, kind):
-    try:
-        return bus.decode(sample.payload.to_bytes(), kind)
-    except bus.MessageError as exc:
-        log.warning("dropped a message on %s: %s", sample.key_expr, exc)
-        return None
-
-
 def wait_for_token(session, key: str, deadline_s: float) -> bool:
     """Wait until a liveliness token on ``key`` exists (history included)."""
     seen = threading.Event()
@@ -112,7 +104,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
 
         def on_delta(sample) -> None:  # (4)
-            msg = _decode(sample, bus.CoverageDeltaMsg)
+            msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
             if msg is not None:
                 with lock:
                     book.merge(msg.cells)
@@ -120,7 +112,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         final = threading.Event()
 
         def on_trajectory(sample) -> None:
-            msg = _decode(sample, bus.TrajectoryMsg)
+            msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
             if msg is None:
                 return
             with lock:
@@ -141,7 +133,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 final.set()
 
         def on_intent(sample) -> None:
-            msg = _decode(sample, bus.IntentMsg)
+            msg = bus.decode_sample(sample, bus.IntentMsg, log)
             if msg is not None and msg.robot in rows:
                 with lock:
                     modes[msg.robot] = msg
@@ -265,7 +257,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                        (r not in commands or commands[r].tick < current[0]) for r in robots)
 
         def on_cmd(sample) -> None:
-            msg = _decode(sample, bus.CommandMsg)
+            msg = bus.decode_sample(sample, bus.CommandMsg, log)
             if msg is not None and msg.robot in pubs:
                 with got:
                     commands[msg.robot] = msg
@@ -284,13 +276,15 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                     alive_agents.discard(r)
                 got.notify_all()
 
+        def on_done(sample) -> None:
+            if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
+                done.set()
+
         subs = [
             session.declare_subscriber(bus.key(f, "robot", "*", "cmd"), on_cmd),
             session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
                                                     on_alive, history=True),
-            session.declare_subscriber(
-                bus.key(f, "done"),
-                lambda s: done.set() if _decode(s, bus.DoneMsg) is not None else None),
+            session.declare_subscriber(bus.key(f, "done"), on_done),
         ]
         token = session.liveliness().declare_token(bus.alive_key(f, "sim"))
         if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):

@@ -9,6 +9,7 @@ Bad messages are logged and dropped.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -19,19 +20,10 @@ from fleet import bus
 from fleet.fleet_scenario import FleetScenario
 from fleet.fleet_world import build_world
 from fleet.maps import load_map
-from fleet.runtime import wait_for_token
+from fleet.runtime import BLOCK, wait_for_token
 from robot_agent.brain import AgentBrain
 
 log = logging.getLogger("robot_agent")
-BLOCK = zenoh.CongestionControl.BLOCK
-
-
-def _decode(sample, kind):
-    try:
-        return bus.decode(sample.payload.to_bytes(), kind)
-    except bus.MessageError as exc:
-        log.warning("dropped a message on %s: %s", sample.key_expr, exc)
-        return None
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
@@ -58,7 +50,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         spent = [0.0]
 
         def on_state(sample) -> None:
-            msg = _decode(sample, bus.RobotStateMsg)
+            msg = bus.decode_sample(sample, bus.RobotStateMsg, log)
             if msg is None or msg.robot != robot:
                 return
             near = None if msg.near_dx >= bus.NO_BODY else (msg.near_dx, msg.near_dy)
@@ -72,7 +64,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                              msg.tick, 1e3 * spent[0] / msg.tick)
                 intent = (max(brain.state.cell, 0), brain.heading_to, brain.mode,
                           len(brain.visits))
-                try:
+                with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
                     cmd_pub.put(bus.CommandMsg(robot, msg.tick, *command).encode())
                     if covered:
                         delta_pub.put(bus.CoverageDeltaMsg(robot, covered).encode())
@@ -82,11 +74,9 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                         intent_pub.put(bus.IntentMsg(
                             robot, intent[0], [intent[1]] if intent[1] >= 0 else [],
                             intent[2], intent[3], msg.x, msg.y).encode())
-                except zenoh.ZError:  # the session is closing: the run is over
-                    pass
 
         def on_intent(sample) -> None:
-            msg = _decode(sample, bus.IntentMsg)
+            msg = bus.decode_sample(sample, bus.IntentMsg, log)
             if msg is None or msg.robot == robot or msg.robot not in ranks:
                 return
             with lock:
@@ -94,19 +84,19 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                            ranks.get(msg.robot, -1), msg.x, msg.y)
 
         def on_delta(sample) -> None:
-            msg = _decode(sample, bus.CoverageDeltaMsg)
+            msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
             if msg is not None:
                 with lock:
                     brain.merge_coverage(msg.cells)
 
         def on_map(sample) -> None:
-            msg = _decode(sample, bus.CoverageMapMsg)
+            msg = bus.decode_sample(sample, bus.CoverageMapMsg, log)
             if msg is not None:
                 with lock:
                     brain.merge_coverage(msg.cells)
 
         def on_assign(sample) -> None:
-            msg = _decode(sample, bus.AssignmentMsg)
+            msg = bus.decode_sample(sample, bus.AssignmentMsg, log)
             if msg is not None and msg.robot == robot:
                 with lock:
                     brain.assign(msg.cells, msg.revision)
@@ -124,10 +114,14 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                     brain.peer(other, old.cell, -1, old.rank, old.x, old.y)
 
         def on_visits(sample) -> None:
-            msg = _decode(sample, bus.VisitsMsg)
+            msg = bus.decode_sample(sample, bus.VisitsMsg, log)
             if msg is not None and msg.robot == robot:
                 with lock:
                     brain.visit(msg.points)
+
+        def on_done(sample) -> None:
+            if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
+                done.set()
 
         subs = [
             session.declare_subscriber(bus.state_key(f, robot), on_state),
@@ -138,9 +132,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.visits_key(f, robot), on_visits),
             session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
                                                     on_peer_alive),
-            session.declare_subscriber(
-                bus.key(f, "done"),
-                lambda s: done.set() if _decode(s, bus.DoneMsg) is not None else None),
+            session.declare_subscriber(bus.key(f, "done"), on_done),
         ]
         if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
             log.error("%s: no coordinator on %s after 60 s", robot, connect)
