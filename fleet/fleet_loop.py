@@ -26,7 +26,7 @@ from robot_agent.completion import choose_visit_points, completion_candidates
 REBALANCE_COOLDOWN_S = 5.0  # sim seconds between two re-partitions for idle robots
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
 # points that sweep at least this share of a cell.
-FLEET_MIN_GAIN_CELLS = 0.15
+FLEET_MIN_GAIN_CELLS = 0.1
 
 
 @dataclass
