@@ -42,8 +42,9 @@ def part_commands(scenario_path: Path, scenario: FleetScenario,
     return parts
 
 
-def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> None:
-    """SIGTERM every part's process group, then SIGKILL what is still there."""
+def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 15.0) -> None:
+    """SIGTERM every part's process group, then SIGKILL what is still there after
+    ``grace_s`` (the coordinator needs a few seconds to write the run record)."""
     for p in procs.values():
         if p.poll() is None:
             with contextlib.suppress(ProcessLookupError):

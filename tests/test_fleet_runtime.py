@@ -162,6 +162,28 @@ def test_garbage_on_every_key_is_logged_and_dropped(tmp_path):
         stop_all(procs)
 
 
+def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "up", "--robots", "2", "--map", str(SMALL_MAP),
+         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        assert wait_for_line(out / "coordinator.log", "coordinator ready", 120.0) is not None
+        assert wait_for_line(out / "sim.log", "tick 2000", 120.0) is not None
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode != 0  # interrupted, not complete
+    record = json.loads((out / "run.json").read_text())
+    assert record["completed"] is False
+    assert (out / "trajectories.csv").stat().st_size > 1000
+    assert no_process_left(str(out / "scenario.json"))
+
+
 @pytest.mark.parametrize("bad", ["missing", "broken"])
 def test_bad_scenario_is_a_clean_error(tmp_path, bad):
     path = tmp_path / "scenario.json"
