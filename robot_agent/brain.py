@@ -152,8 +152,15 @@ class AgentBrain:
             origin = (int(goal[2]), int(goal[3]))
             target = np.zeros_like(fl.reachable)
             target[origin] = True
-            # From a visit point, go back the way the point was reached (its origin).
-            start = self.resume if self.resume is not None else (int(a[0]), int(a[1]))
+            # From a visit point, go back the way the point was reached (its origin); from
+            # a cell, by its anchor, whose own pixel is reachable in a checked straight move.
+            lead = np.zeros((0, 2))
+            if self.resume is not None:
+                start = self.resume
+            else:
+                anchor = self.world.grid.anchors[self.state.cell]
+                start = (int(anchor[0]), int(anchor[1]))
+                lead = anchor[None, :]
             pixels = pixel_path(fl.reachable, start, target)
             if pixels is None:
                 continue
@@ -164,7 +171,7 @@ class AgentBrain:
             if not polyline_is_clear(fl.blocked_padded, rest, fl.clear_radius_px):
                 continue
             self.pending_resume = origin
-            return self.world.to_xy(rest)
+            return self.world.to_xy(np.concatenate([lead, rest]))
         return None
 
     # -- planning --------------------------------------------------------------------
