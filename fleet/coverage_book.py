@@ -90,17 +90,21 @@ class CoverageBook:
         for i, robot in enumerate(robots):
             self.owner[labels == i] = self.robots.index(robot)
 
-    def robot_lost(self, robot: str, positions: dict[str, int], body_cell: int = -1) -> None:
+    def robot_lost(self, robot: str, positions: dict[str, int],
+                   body_cells: int | list[int] = -1) -> None:
         """Hand a lost robot's work to the survivors: re-partition what remains.
 
-        The cells its body stands on (``body_cell`` and its edge neighbours, whose
-        anchors are closer than two radii) cannot be covered any more.
+        The cells its body may stand on (``body_cells``: where it was and where it was
+        heading) and their edge neighbours, whose anchors are closer than two radii,
+        cannot be covered any more.
         """
         if robot in self.alive:
             self.alive.discard(robot)
-            if body_cell >= 0:
-                zone = [body_cell] + [int(m) for m in self.world.grid.neighbours[body_cell, ::2]
-                                      if m >= 0]
+            cells = [body_cells] if isinstance(body_cells, int) else list(body_cells)
+            for cell in cells:
+                if cell < 0:
+                    continue
+                zone = [cell] + [int(m) for m in self.world.grid.neighbours[cell, ::2] if m >= 0]
                 self.blocked[zone] = ~self.covered[zone]
             self.partition(positions)
 

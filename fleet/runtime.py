@@ -173,7 +173,10 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 t = max(last_t.values(), default=0.0)
                 for r in lost:
                     if r in book.alive:
-                        body = positions.get(r, -1)
+                        # Where the body may be: last seen, last cell, the cell it headed for.
+                        body = [positions.get(r, -1)]
+                        if r in modes:
+                            body += [modes[r].cell, *modes[r].next]
                         book.robot_lost(r, {k: v for k, v in positions.items() if k != r},
                                         body)
                         log.info("t=%.1f %s lost: its cells go to the others", t, r)

@@ -47,6 +47,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                                                congestion_control=BLOCK, express=True)
 
         sent: list[tuple | None] = [None]
+        lost: set[str] = set()
         spent = [0.0]
 
         def on_state(sample) -> None:
@@ -77,7 +78,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
-            if msg is None or msg.robot == robot or msg.robot not in ranks:
+            if msg is None or msg.robot == robot or msg.robot not in ranks or msg.robot in lost:
                 return
             with lock:
                 brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
@@ -111,7 +112,9 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             with lock:
                 old = brain.peers.get(other)
                 if old is not None:  # its body stays where it stopped: a standing obstacle
-                    brain.peer(other, old.cell, -1, old.rank, old.x, old.y)
+                    # between its cell and the one it headed for (rank -1: both blocked)
+                    brain.peer(other, old.cell, old.heading_to, -1, old.x, old.y)
+                    lost.add(other)
 
         def on_visits(sample) -> None:
             msg = bus.decode_sample(sample, bus.VisitsMsg, log)
