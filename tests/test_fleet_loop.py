@@ -89,7 +89,7 @@ def test_coverage_book_repartitions_what_remains(small_world):
     assert (book.owner >= 0).all()
     book.merge(book.cells_of("robot_1")[:10])
     lost_cells = set(book.cells_of("robot_2"))
-    book.robot_lost("robot_2", positions, body_cell=cells[1])
+    book.robot_lost("robot_2", positions, body_cells=cells[1])
     assert book.remaining("robot_2") == 0
     survivors = set(book.cells_of("robot_1")) | set(book.cells_of("robot_3"))
     assert lost_cells - set(np.nonzero(book.blocked)[0]) <= survivors
