@@ -16,7 +16,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -345,8 +344,3 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
             s.undeclare()
     return 0
 
-
-def default_out(path: str) -> Path:
-    out = Path(path)
-    out.mkdir(parents=True, exist_ok=True)
-    return out

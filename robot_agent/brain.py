@@ -121,9 +121,6 @@ class AgentBrain:
                     return True
         return False
 
-    def peer_lost(self, robot: str) -> None:
-        self.peers.pop(robot, None)
-
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
         (x [m], y [m], origin row, origin col), the origin a reachable lattice pixel from

@@ -32,14 +32,6 @@ from fleet.geometry import segment_is_clear
 from fleet.metrics import swept_mask
 
 
-def disk_offsets(radius_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """Integer (d_row, d_col) offsets whose pixel centres lie within ``radius_px``."""
-    reach = int(np.floor(radius_px))
-    di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
-    inside = di**2 + dj**2 <= radius_px**2 + 1e-9
-    return di[inside], dj[inside]
-
-
 @numba.njit(cache=True)
 def _disk_count(missed, pr, pc, radius, clear):
     """Missed pixels whose centre lies within ``radius`` of (pr, pc); cleared if ``clear``."""
