@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from decomposition import decompose
 from fleet.fleet_world import FleetWorld
@@ -106,7 +108,25 @@ class CoverageBook:
                     continue
                 zone = [cell] + [int(m) for m in self.world.grid.neighbours[cell, ::2] if m >= 0]
                 self.blocked[zone] = ~self.covered[zone]
+            self.blocked |= self.cut_off(positions) & ~self.covered
             self.partition(positions)
+
+    def cut_off(self, positions: dict[str, int]) -> np.ndarray:
+        """Cells no alive robot can reach without crossing a blocked cell (a lost body
+        walls them off), as a bool mask."""
+        starts = [positions[r] for r in self.robots
+                  if r in self.alive and 0 <= positions.get(r, -1) < self.world.n_cells]
+        if not starts:
+            return np.zeros(self.world.n_cells, dtype=bool)
+        indptr, indices, _ = self.world.grid.graph_csr()
+        n = self.world.n_cells
+        open_ = ~self.blocked
+        open_[starts] = True  # a robot beside the body still stands where it stands
+        src = np.repeat(np.arange(n), np.diff(indptr))
+        keep = open_[src] & open_[indices]
+        graph = csr_matrix((np.ones(int(keep.sum())), (src[keep], indices[keep])), shape=(n, n))
+        _, labels = connected_components(graph, directed=False)
+        return ~np.isin(labels, labels[starts]) & open_
 
     def rebalance_if_idle(self, positions: dict[str, int], min_cells: int = 1) -> bool:
         """Re-partition when an alive robot has no work left but others have some."""

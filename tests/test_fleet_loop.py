@@ -96,3 +96,29 @@ def test_coverage_book_repartitions_what_remains(small_world):
     todo = ~book.covered & ~book.blocked
     assert set(np.nonzero(todo)[0]) == survivors
     assert book.blocked[cells[1]]
+
+
+def test_cells_a_lost_body_walls_off_are_blocked(tmp_map):
+    """A body in the mouth of a dead-end corridor: the corridor behind it is given up,
+    the room in front of it is not (else the fleet would wait for it forever)."""
+    grey = np.zeros((70, 130), dtype=np.uint8)
+    grey[2:68, 2:68] = 254           # a 3.3 m room
+    grey[31:39, 68:128] = 254        # a 0.4 m wide, 3 m long dead-end corridor east of it
+    occ = load_map(tmp_map(grey))
+    world = build_world(occ, RobotSpec(0.15), "center")
+    robots = ["robot_1", "robot_2"]
+    book = CoverageBook(world, robots)
+    row = 35.0
+    corridor = [world.cell_of(*world.floor.occ.pixel_to_world(np.array(row), np.array(c)))
+                for c in (75.0, 100.0, 124.0)]
+    assert min(corridor) >= 0
+    body = world.cell_of(*occ.pixel_to_world(np.array(row), np.array(80.0)))
+    room_cell = world.cell_of(*occ.pixel_to_world(np.array(20.0), np.array(20.0)))
+    positions = {"robot_1": room_cell, "robot_2": body}
+    book.partition(positions)
+    book.robot_lost("robot_2", positions, body_cells=body)
+    behind = world.cell_of(*occ.pixel_to_world(np.array(row), np.array(110.0)))
+    assert book.blocked[behind] and book.blocked[corridor[2]]
+    assert not book.blocked[room_cell]
+    todo = ~book.covered & ~book.blocked
+    assert todo.sum() > 50 and set(np.nonzero(todo)[0]) == set(book.cells_of("robot_1"))
