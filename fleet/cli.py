@@ -262,6 +262,93 @@ def sim(
 
 
 @app.command()
+def view(
+    scenario_path: ScenarioOption,
+    connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
+        "tcp/127.0.0.1:7447",
+    save: Annotated[Path | None, typer.Option(help="Write the recording to this .rrd.")] =
+        None,
+    grpc: Annotated[str | None, typer.Option(
+        help="Stream to a viewer, e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
+) -> None:
+    """Run the viewer feed: record the fleet from the bus into Rerun."""
+    from fleet.fleet_scenario import load_fleet_scenario
+    from fleet.view_process import run_viewer
+
+    _logging()
+    if save is None and grpc is None:
+        fail("give --save FILE.rrd and/or --grpc URL: the view needs somewhere to go")
+    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    if save is not None:
+        guarded(lambda: save.parent.mkdir(parents=True, exist_ok=True))
+    stop = _stop_on_signals()
+    raise typer.Exit(guarded(lambda: run_viewer(scenario, [connect], stop,
+                                                str(save) if save else None, grpc)))
+
+
+@app.command()
+def replay(
+    run_dir: Annotated[Path, typer.Argument(help="Run record directory (run.json, "
+                                                 "trajectories.csv).")],
+    save: Annotated[Path | None, typer.Option(
+        help="Recording to write; default <run_dir>/recording.rrd.")] = None,
+    viewer: Annotated[bool, typer.Option(help="Also show it in a Rerun viewer.")] = False,
+) -> None:
+    """Build the Rerun recording of a saved run from its run record alone."""
+    from fleet.replay import ReplayError, build_recording
+    from fleet.viewer_app import start_viewer, stop_viewer
+
+    save = save or run_dir / "recording.rrd"
+    viewer_proc = None
+    grpc_url = None
+    if viewer:
+        viewer_proc, grpc_url, web_url = guarded(start_viewer)
+        err.print(f"viewer: {web_url or 'native window'}")
+    try:
+        with Progress(TextColumn("replay"), BarColumn(), TextColumn("{task.fields[info]}"),
+                      console=err) as progress:
+            task = progress.add_task("replay", total=1.0, info="")
+
+            def on_step(t: float, end_t: float) -> None:
+                progress.update(task, completed=t / end_t if end_t else 1.0,
+                                info=f"sim {t:7.1f} / {end_t:.1f} s")
+
+            try:
+                coverage = build_recording(run_dir, str(save), grpc_url, on_step)
+            except (ReplayError, OSError) as exc:
+                fail(str(exc))
+        out.print(f"recording {save}: coverage {coverage:.2f} %  (open it with `rerun {save}`)")
+        if viewer_proc is not None and web_url:
+            err.print(f"web viewer at {web_url}; Ctrl-C to close it")
+            _wait_for_interrupt()
+    finally:
+        if viewer_proc is not None and web_url:
+            stop_viewer(viewer_proc)
+
+
+def _interrupt_on_signals() -> None:
+    """Ctrl-C and SIGTERM both raise KeyboardInterrupt, so a supervisor stops its parts
+    either way (also where the parent shell ignores SIGINT, as for background jobs)."""
+    import signal
+
+    def interrupt(*_) -> None:
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
+
+
+def _wait_for_interrupt() -> None:
+    """Block until Ctrl-C or SIGTERM."""
+    _interrupt_on_signals()
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+
+
+@app.command()
 def up(
     robots: Annotated[int, typer.Option("--robots", help="Number of robots.")] = 3,
     map_path: MapOption = DEFAULT_MAP,
@@ -276,6 +363,14 @@ def up(
     config: Annotated[Path | None, typer.Option(
         help="Scenario YAML (seed, method, rule, max_sim_s, sim: lidar/obstacles/faults).")]
         = None,
+    viewer: Annotated[bool, typer.Option(
+        help="Watch live in Rerun: a native viewer, or the web viewer on loopback "
+             "when there is no display.")] = False,
+    save: Annotated[Path | None, typer.Option(
+        help="Record the live view to this .rrd (headless).")] = None,
+    recording: Annotated[bool, typer.Option(
+        help="Leave recording.rrd in the run record (rebuilt from it after the run) "
+             "when neither --viewer nor --save is given.")] = True,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     import yaml
@@ -286,6 +381,7 @@ def up(
     from fleet.sim_clock import parse_speed
     from fleet.up import supervise
 
+    _interrupt_on_signals()
     robot = robot_spec(robot_radius, coverage_width)
     if robots < 1:
         fail(f"--robots must be at least 1, got {robots}")
@@ -319,6 +415,17 @@ def up(
         robot_radius_m=robot_radius, coverage_width_m=coverage_width, speed=speed_value,
         out=str(out_dir.resolve()), **extra)
     err.print(f"fleet of {robots} on {map_path.name}, run record {out_dir}")
+    view_args: list[str] = []
+    viewer_proc = web_url = None
+    if save is not None:
+        guarded(lambda: save.parent.mkdir(parents=True, exist_ok=True))
+        view_args += ["--save", str(save.resolve())]
+    if viewer:
+        from fleet.viewer_app import start_viewer
+
+        viewer_proc, grpc_url, web_url = guarded(start_viewer)
+        view_args += ["--grpc", grpc_url]
+        err.print(f"viewer: {web_url}" if web_url else "viewer: native window")
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=err) as progress:
         task = progress.add_task("coverage", total=100.0, info="starting")
@@ -329,9 +436,16 @@ def up(
                             info=f"{msg.coverage_pct:5.1f} %  sim {msg.t:7.1f} s  {modes}")
 
         try:
-            code = supervise(scenario, out_dir, on_progress)
+            code = supervise(scenario, out_dir, on_progress, view_args or None)
         except KeyboardInterrupt:
             code = 130
+    if not view_args and recording and (out_dir / "run.json").exists():
+        from fleet.replay import ReplayError, build_recording
+
+        try:
+            build_recording(out_dir, str(out_dir / "recording.rrd"))
+        except (ReplayError, OSError) as exc:
+            err.print(f"no recording: {exc}")
     record = out_dir / "run.json"
     if record.exists():
         import json
@@ -348,6 +462,14 @@ def up(
                           f"{m.get('overlap_pct', 0):.1f}", f"{m.get('makespan_s', 0):.1f}")
         out.print(table)
     out.print(f"run record: {out_dir}")
+    if viewer_proc is not None:
+        from fleet.viewer_app import stop_viewer
+
+        if web_url and code != 130:
+            err.print(f"web viewer at {web_url}; Ctrl-C to close it")
+            _wait_for_interrupt()
+        if web_url:
+            stop_viewer(viewer_proc)
     raise typer.Exit(0 if code == 0 else 1)
 
 

@@ -35,7 +35,7 @@ def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],
         length = path_length(traj[:, 1:3])
         total_length += length
         turns, rotation = turns_and_rotation(traj[:, 1:3])
-        cells = [world.cell_of(x, y) for x, y in traj[:, 1:3]]
+        cells = world.cells_of(traj[:, 1:3]).tolist()
         visits = [c for i, c in enumerate(cells) if c >= 0 and (i == 0 or c != cells[i - 1])]
         robots[r] = {
             "coverage_pct": 100.0 * float(swept.sum()) / max(int(world.measured_floor.sum()), 1),

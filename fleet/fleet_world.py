@@ -42,12 +42,17 @@ class FleetWorld:
 
     def cell_of(self, x: float, y: float) -> int:
         """The coverage cell whose block holds the point (x, y) [m], or -1."""
-        r, c = self.floor.lattice.world_to_pixel(np.array(x), np.array(y))
-        br = int(np.floor((float(r) - self.grid.origin_px[0]) / self.grid.cell_px))
-        bc = int(np.floor((float(c) - self.grid.origin_px[1]) / self.grid.cell_px))
-        if not (0 <= br < self.grid.shape[0] and 0 <= bc < self.grid.shape[1]):
-            return -1
-        return int(self.grid.index[br, bc])
+        return int(self.cells_of(np.array([[x, y]], dtype=float))[0])
+
+    def cells_of(self, xy: np.ndarray) -> np.ndarray:
+        """The coverage cell of each point of an (N, 2) array [m], -1 off the grid."""
+        r, c = self.floor.lattice.world_to_pixel(xy[:, 0], xy[:, 1])
+        br = np.floor((r - self.grid.origin_px[0]) / self.grid.cell_px).astype(np.int64)
+        bc = np.floor((c - self.grid.origin_px[1]) / self.grid.cell_px).astype(np.int64)
+        inside = (br >= 0) & (br < self.grid.shape[0]) & (bc >= 0) & (bc < self.grid.shape[1])
+        cells = np.full(len(xy), -1, dtype=np.int64)
+        cells[inside] = self.grid.index[br[inside], bc[inside]]
+        return cells
 
     def to_xy(self, points_px: np.ndarray) -> np.ndarray:
         x, y = self.floor.lattice.pixel_to_world(points_px[:, 0], points_px[:, 1])

@@ -29,8 +29,13 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def part_commands(scenario_path: Path, scenario: FleetScenario,
-                  endpoint: str) -> dict[str, list[str]]:
+VIEWER_FINISH_S = 60.0  # after the coordinator is done, the viewer feed logs its backlog
+
+
+def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
+                  view_args: list[str] | None = None) -> dict[str, list[str]]:
+    """The command line of every part; ``view_args`` (e.g. ``["--save", "a.rrd"]``) adds
+    the viewer feed."""
     py = sys.executable
     parts = {"coordinator": [py, "-m", "fleet.cli", "coordinator", "--scenario",
                              str(scenario_path), "--listen", endpoint],
@@ -39,6 +44,9 @@ def part_commands(scenario_path: Path, scenario: FleetScenario,
     for r in scenario.robot_ids:
         parts[r] = [py, "-m", "robot_agent.cli", "run", "--scenario", str(scenario_path),
                     "--id", r, "--connect", endpoint]
+    if view_args:
+        parts["viewer"] = [py, "-m", "fleet.cli", "view", "--scenario", str(scenario_path),
+                           "--connect", endpoint, *view_args]
     return parts
 
 
@@ -59,7 +67,8 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 15.0) -> None:
         p.wait()
 
 
-def launch(scenario: FleetScenario, out: Path) -> tuple[dict[str, subprocess.Popen], str]:
+def launch(scenario: FleetScenario, out: Path,
+           view_args: list[str] | None = None) -> tuple[dict[str, subprocess.Popen], str]:
     """Write the scenario into ``out`` and start every part; returns (processes, endpoint).
 
     Each part logs to ``out/<part>.log``.
@@ -70,7 +79,7 @@ def launch(scenario: FleetScenario, out: Path) -> tuple[dict[str, subprocess.Pop
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs: dict[str, subprocess.Popen] = {}
     try:
-        for name, cmd in part_commands(scenario_path, scenario, endpoint).items():
+        for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args).items():
             with (out / f"{name}.log").open("w") as log:
                 procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                stdin=subprocess.DEVNULL,
@@ -81,13 +90,14 @@ def launch(scenario: FleetScenario, out: Path) -> tuple[dict[str, subprocess.Pop
     return procs, endpoint
 
 
-def supervise(scenario: FleetScenario, out: Path, on_progress=None) -> int:
+def supervise(scenario: FleetScenario, out: Path, on_progress=None,
+              view_args: list[str] | None = None) -> int:
     """Run the fleet to its end; returns the coordinator's exit code (0 = complete).
 
     A lost agent is the coordinator's business (its work goes to the others); a
-    coordinator or simulator that fails ends the run.
+    coordinator or simulator that fails ends the run; a viewer feed that fails does not.
     """
-    procs, endpoint = launch(scenario, out)
+    procs, endpoint = launch(scenario, out, view_args)
     progress_stop = threading.Event()
     watcher = None
     try:
@@ -99,6 +109,9 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None) -> int:
         while True:
             code = procs["coordinator"].poll()
             if code is not None:
+                if "viewer" in procs:
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        procs["viewer"].wait(VIEWER_FINISH_S)
                 return code
             if procs["sim"].poll() not in (None, 0):
                 stop_all({"coordinator": procs["coordinator"]}, grace_s=10.0)

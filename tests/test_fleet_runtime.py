@@ -21,6 +21,7 @@ import pytest
 import zenoh
 from checkers import colliding_points, disk_union, reachable_floor, read_csv, to_pixel
 from conftest import SMALL_MAP
+from recordings import last_scalar, recording_contents
 
 from fleet import bus
 from fleet.fleet_scenario import FleetScenario
@@ -28,6 +29,23 @@ from fleet.fleet_world import build_world, spread_start_poses
 from fleet.footprint import RobotSpec
 from fleet.maps import load_map
 from fleet.up import launch, stop_all
+
+VIEW_ENTITIES = ["/world/map", "/world/regions", "/world/coverage", "/metrics/coverage_pct"]
+ROBOT_ENTITIES = ["body", "heading", "trail/0"]
+
+
+def check_recording(path: Path, robots: list[str], coverage_pct: float, tol: float) -> dict:
+    """The recording has the view's entities; its last coverage is the record's."""
+    contents = recording_contents(path)
+    for entity in VIEW_ENTITIES + [f"/world/robots/{r}/{e}" for r in robots
+                                   for e in ROBOT_ENTITIES]:
+        assert entity in contents, f"{path} lacks {entity}"
+    for m in ("path_length_m", "turns", "overlap_pct"):
+        for r in robots:
+            assert f"/metrics/{m}/{r}" in contents
+    _t, last = last_scalar(contents["/metrics/coverage_pct"])
+    assert abs(last - coverage_pct) <= tol, (last, coverage_pct)
+    return contents
 
 
 def scenario_for(out: Path, k: int = 3) -> FleetScenario:
@@ -68,18 +86,32 @@ def no_process_left(marker: str) -> bool:
 
 
 def test_fleet_up_covers_the_floor_and_leaves_no_process(tmp_path):
+    """fleet up with a live recording (--save); then fleet replay of the same record."""
     out = tmp_path / "run"
+    live = tmp_path / "live.rrd"
     proc = subprocess.run(
         [sys.executable, "-m", "fleet.cli", "up", "--robots", "3", "--map", str(SMALL_MAP),
-         "--out", str(out)], capture_output=True, text=True, timeout=600,
-        start_new_session=True)
+         "--out", str(out), "--save", str(live)], capture_output=True, text=True,
+        timeout=600, start_new_session=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "fleet" in proc.stdout and "run record" in proc.stdout
     result = check_record(out)
-    assert result["record"]["completed"] is True
+    record = result["record"]
+    assert record["completed"] is True
     assert result["coverage"] >= 95.0
-    assert abs(result["coverage"] - result["record"]["metrics"]["coverage_pct"]) <= 1.0
+    assert abs(result["coverage"] - record["metrics"]["coverage_pct"]) <= 1.0
     assert no_process_left(str(out / "scenario.json"))
+    robots = sorted(record["robots"])
+    contents = check_recording(live, robots, record["metrics"]["coverage_pct"], 1e-9)
+    assert all(f"/world/robots/{r}/next" in contents for r in robots)  # intents came through
+    assert not (out / "recording.rrd").exists()  # --save replaces the default recording
+
+    replayed = tmp_path / "replay.rrd"
+    proc = subprocess.run([sys.executable, "-m", "fleet.cli", "replay", str(out), "--save",
+                           str(replayed)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    # trajectories.csv rounds to 10 um, so the replayed figure may differ in the last digits
+    check_recording(replayed, robots, record["metrics"]["coverage_pct"], 0.05)
 
 
 def wait_progress(endpoint: str, fleet: str, at_least_pct: float, deadline_s: float) -> bool:
@@ -143,7 +175,7 @@ def test_garbage_on_every_key_is_logged_and_dropped(tmp_path):
             bus.key(f, "coverage", "map"), bus.assign_key(f, "robot_1"),
             bus.visits_key(f, "robot_2"), bus.key(f, "progress"), bus.key(f, "done"),
             bus.key(f, "sim", "trajectory")]
-    procs, endpoint = launch(scenario, out)
+    procs, endpoint = launch(scenario, out, ["--save", str(tmp_path / "live.rrd")])
     try:
         assert wait_progress(endpoint, f, 5.0, 180.0)
         with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
@@ -182,6 +214,9 @@ def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
     assert record["completed"] is False
     assert (out / "trajectories.csv").stat().st_size > 1000
     assert no_process_left(str(out / "scenario.json"))
+    # the default recording is rebuilt from what was recorded
+    check_recording(out / "recording.rrd", sorted(record["robots"]),
+                    record["metrics"]["coverage_pct"], 0.05)
 
 
 @pytest.mark.parametrize("bad", ["missing", "broken"])
