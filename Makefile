@@ -14,9 +14,9 @@ $(BIN)/fleet: pyproject.toml
 
 setup: $(BIN)/fleet
 
-# The main job on the bundled map, headless; leaves a run record in runs/demo.
+# The main job on the bundled map, headless; leaves a run record and recording in runs/demo.
 demo: setup
-	$(BIN)/fleet plan --start center --out runs/demo
+	$(BIN)/fleet up --robots 3 --out runs/demo
 
 lint: setup
 	$(BIN)/ruff check .
