@@ -4,6 +4,7 @@ Keys (``<f>`` is the fleet name):
 
     fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> agent)
     fleet/<f>/sim/trajectory       states of the last ticks, batched  (sim -> coordinator)
+    fleet/<f>/sim/ack              coordinator done with a batch      (coordinator -> sim)
     fleet/<f>/robot/<id>/cmd       velocity command for a tick        (agent -> sim)
     fleet/<f>/robot/<id>/intent    cells the agent is heading for     (agent -> peers)
     fleet/<f>/coverage/delta       newly covered cells                (agents -> coordinator)
@@ -13,6 +14,14 @@ Keys (``<f>`` is the fleet name):
     fleet/<f>/visits/<id>          floor-completion points            (coordinator -> agent)
     fleet/<f>/done                 the run is over                    (coordinator -> all)
     fleet/<f>/alive/<role>[/<id>]  liveliness tokens (coordinator's "ready" last)
+
+Lockstep (``--speed max``): the simulator publishes the states of tick k once every
+live agent has answered tick k-1, and every TRAJECTORY_BATCH_TICKS ticks it waits for
+the coordinator's ack of the batch it just sent, so the coordinator's decisions
+(assignments, completion points, the end) take effect at a fixed tick.  Agents tag
+intents and coverage deltas with their tick and apply a peer's message of tick j at
+tick j + 1: with per-link FIFO delivery through the router, what an agent knows at a
+tick never depends on timing, and a run is reproducible from its seed.
 
 Messages are JSON objects with ``"schema": SCHEMA_VERSION`` and ``"type"``; ``decode``
 validates the type and every field and raises ``MessageError`` with one line saying
@@ -144,12 +153,23 @@ class RobotStateMsg(Message):
 
 @dataclass
 class TrajectoryMsg(Message):
-    """Rows (t, x, y, theta) of every robot since the last batch; ``final`` ends them."""
+    """Rows (t, x, y, theta) of every robot since the last batch, up to and including
+    tick ``tick``; ``final`` ends them."""
 
     TYPE: ClassVar[str] = "trajectory"
-    SCHEMA: ClassVar[dict[str, Any]] = {"rows": "robots", "final": bool}
+    SCHEMA: ClassVar[dict[str, Any]] = {"tick": int, "rows": "robots", "final": bool}
+    tick: int = 0
     rows: dict = field(default_factory=dict)
     final: bool = False
+
+
+@dataclass
+class AckMsg(Message):
+    """The coordinator has acted on the trajectory batch of tick ``tick``."""
+
+    TYPE: ClassVar[str] = "ack"
+    SCHEMA: ClassVar[dict[str, Any]] = {"tick": int}
+    tick: int
 
 
 @dataclass
@@ -165,9 +185,11 @@ class CommandMsg(Message):
 @dataclass
 class IntentMsg(Message):
     TYPE: ClassVar[str] = "intent"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cell": int, "next": "cells",
-                                        "mode": str, "visits": int, "x": float, "y": float}
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "cell": int,
+                                        "next": "cells", "mode": str, "visits": int,
+                                        "x": float, "y": float}
     robot: str
+    tick: int
     cell: int
     next: list[int] = field(default_factory=list)
     mode: str = "moving"
@@ -187,8 +209,9 @@ class VisitsMsg(Message):
 @dataclass
 class CoverageDeltaMsg(Message):
     TYPE: ClassVar[str] = "coverage_delta"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "cells": "cells"}
+    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "cells": "cells"}
     robot: str
+    tick: int
     cells: list[int]
 
 
@@ -231,8 +254,9 @@ class DoneMsg(Message):
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (RobotStateMsg, TrajectoryMsg, CommandMsg, IntentMsg, CoverageDeltaMsg,
-                        CoverageMapMsg, AssignmentMsg, VisitsMsg, ProgressMsg, DoneMsg)
+    m.TYPE: m for m in (RobotStateMsg, TrajectoryMsg, AckMsg, CommandMsg, IntentMsg,
+                        CoverageDeltaMsg, CoverageMapMsg, AssignmentMsg, VisitsMsg,
+                        ProgressMsg, DoneMsg)
 }
 
 

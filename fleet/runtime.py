@@ -32,6 +32,7 @@ from fleet.simulator import SimRobot, Simulator
 
 log = logging.getLogger("fleet")
 TRAJECTORY_BATCH_TICKS = 20  # the simulator sends the coordinator its rows every 1 s
+ACK_TIMEOUT_S = 60.0  # completion points on a big map take a while; beyond this, go on
 STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -75,6 +76,8 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
         progress_pub = session.declare_publisher(bus.key(f, "progress"))
         done_pub = session.declare_publisher(bus.key(f, "done"), congestion_control=BLOCK)
+        ack_pub = session.declare_publisher(bus.key(f, "sim", "ack"), congestion_control=BLOCK,
+                                            express=True)
 
         def assignment(r: str) -> bus.AssignmentMsg:
             return bus.AssignmentMsg(r, book.revision, book.cells_of(r))
@@ -109,12 +112,16 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                     book.merge(msg.cells)
 
         final = threading.Event()
+        batches = threading.Condition(lock)
+        pending_ticks: list[int] = []  # batches to act on and ack, in arrival order
 
         def on_trajectory(sample) -> None:
             msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
             if msg is None:
                 return
-            with lock:
+            with batches:
+                pending_ticks.append(msg.tick)
+                batches.notify()
                 for r, batch in msg.rows.items():
                     if r not in rows or not isinstance(batch, list):
                         continue
@@ -161,65 +168,76 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         ]
         ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
         log.info("coordinator ready: %d cells, %d robots", world.n_cells, len(robots))
-        completing = False
+        completing_t = None  # sim time the completion points went out
         progress_mark = [0, 0.0]  # covered cells, sim time they were reached
         last_rebalance = -np.inf
         last_publish = 0.0
         reason = "stopped"
-        while not stop.is_set():
-            time.sleep(0.02)
-            with lock:
-                t = max(last_t.values(), default=0.0)
-                for r in lost:
-                    if r in book.alive:
-                        # Where the body may be: last seen, last cell, the cell it headed for.
-                        body = [positions.get(r, -1)]
-                        if r in modes:
-                            body += [modes[r].cell, *modes[r].next]
-                        book.robot_lost(r, {k: v for k, v in positions.items() if k != r},
-                                        body)
-                        log.info("t=%.1f %s lost: its cells go to the others", t, r)
-                        publish_assignments()
-                lost.clear()
-                alive = [r for r in robots if r in book.alive]
-                idle = any(modes.get(r) is not None and modes[r].mode == "idle" for r in alive)
-                if (idle and not completing and t - last_rebalance >= REBALANCE_COOLDOWN_S
-                        and book.rebalance_if_idle(positions)):
-                    last_rebalance = t
+
+        def decide(t: float) -> str | None:
+            """One decision step at sim time t (a batch boundary); the end reason or None."""
+            nonlocal completing_t, last_rebalance
+            for r in lost:
+                if r in book.alive:
+                    # Where the body may be: last seen, last cell, the cell it headed for.
+                    body = [positions.get(r, -1)]
+                    if r in modes:
+                        body += [modes[r].cell, *modes[r].next]
+                    book.robot_lost(r, {k: v for k, v in positions.items() if k != r}, body)
+                    log.info("t=%.1f %s lost: its cells go to the others", t, r)
                     publish_assignments()
-                if book.complete and not completing:  # (6)
-                    completing = True
-                    plan = completion_points(world, rows, book)
-                    for r, points in plan.items():
-                        visits_pubs[r].put(bus.VisitsMsg(r, points.tolist()).encode())
-                    log.info("t=%.1f cells covered; %d completion points", t,
-                             sum(len(p) for p in plan.values()))
-                    completing_since = time.monotonic()
-                if completing and time.monotonic() - completing_since > 0.5 and all(
-                        modes.get(r) is not None and modes[r].visits == 0
-                        and modes[r].mode in ("idle", "waiting") for r in alive):
-                    reason = "complete"
-                    break
-                covered_now = int(book.covered.sum())
-                if covered_now != progress_mark[0]:
-                    progress_mark[:] = [covered_now, t]
-                elif not completing and t - progress_mark[1] > STALL_S and all(
-                        modes.get(r) is not None and modes[r].mode in ("waiting", "idle")
-                        for r in alive):
-                    reason = "stalled"
-                    log.warning("t=%.1f no new coverage for %.0f s: %d cells unreachable",
-                                t, STALL_S, world.n_cells - covered_now)
-                    break
-                if t >= scenario.max_sim_s:
-                    reason = "time limit"
-                    break
-                if time.monotonic() - last_publish > 0.2:
+            lost.clear()
+            alive = [r for r in robots if r in book.alive]
+            idle = any(modes.get(r) is not None and modes[r].mode == "idle" for r in alive)
+            if (idle and completing_t is None and t - last_rebalance >= REBALANCE_COOLDOWN_S
+                    and book.rebalance_if_idle(positions)):
+                last_rebalance = t
+                publish_assignments()
+            if book.complete and completing_t is None:  # (6)
+                completing_t = t
+                plan = completion_points(world, rows, book)
+                for r, points in plan.items():
+                    visits_pubs[r].put(bus.VisitsMsg(r, points.tolist()).encode())
+                log.info("t=%.1f cells covered; %d completion points", t,
+                         sum(len(p) for p in plan.values()))
+            if completing_t is not None and t > completing_t and all(
+                    modes.get(r) is not None and modes[r].visits == 0
+                    and modes[r].mode in ("idle", "waiting") for r in alive):
+                return "complete"
+            covered_now = int(book.covered.sum())
+            if covered_now != progress_mark[0]:
+                progress_mark[:] = [covered_now, t]
+            elif completing_t is None and t - progress_mark[1] > STALL_S and all(
+                    modes.get(r) is not None and modes[r].mode in ("waiting", "idle")
+                    for r in alive):
+                log.warning("t=%.1f no new coverage for %.0f s: %d cells unreachable",
+                            t, STALL_S, world.n_cells - covered_now)
+                return "stalled"
+            if t >= scenario.max_sim_s:
+                return "time limit"
+            return None
+
+        # Decisions happen only at batch boundaries, then the batch is acked: in lockstep
+        # they take effect at a fixed tick whatever the machine load (see fleet.bus).
+        while not stop.is_set():
+            with batches:
+                batches.wait_for(lambda: pending_ticks or stop.is_set(), timeout=0.2)
+                ticks = pending_ticks[:]
+                pending_ticks.clear()
+                t = max(last_t.values(), default=0.0)
+                end = decide(t) if ticks else None
+                if end is None and time.monotonic() - last_publish > 0.2:
                     last_publish = time.monotonic()
                     map_pub.put(snapshot().encode())
                     progress_pub.put(bus.ProgressMsg(
                         t, book.coverage_pct, int(book.covered.sum()), world.n_cells,
                         {r: {"mode": modes[r].mode if r in modes else "starting",
                              "alive": r in book.alive} for r in robots}).encode())
+            if end is not None:
+                reason = end
+                break
+            for tick in ticks:
+                ack_pub.put(bus.AckMsg(tick).encode())
         with lock:
             t = max(last_t.values(), default=0.0)
             done_pub.put(bus.DoneMsg(reason, t).encode())
@@ -247,6 +265,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     got = threading.Condition(lock)
     commands: dict[str, bus.CommandMsg] = {}
     alive_agents: set[str] = set()
+    acked = [-1]  # the last batch tick the coordinator has acted on
     current = [0]  # the tick whose commands are awaited
     done = threading.Event()
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
@@ -280,9 +299,19 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
-                done.set()
+                with got:
+                    done.set()
+                    got.notify_all()
+
+        def on_ack(sample) -> None:
+            msg = bus.decode_sample(sample, bus.AckMsg, log)
+            if msg is not None:
+                with got:
+                    acked[0] = max(acked[0], msg.tick)
+                    got.notify_all()
 
         subs = [
+            session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
             session.declare_subscriber(bus.key(f, "robot", "*", "cmd"), on_cmd),
             session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
                                                     on_alive, history=True),
@@ -300,25 +329,41 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                                              congestion_control=BLOCK)
         batch: dict[str, list[list[float]]] = {r: [] for r in robots}
 
-        def flush(final: bool = False) -> None:
-            traj_pub.put(bus.TrajectoryMsg({r: v for r, v in batch.items()}, final).encode())
+        def flush(tick: int, final: bool = False) -> None:
+            traj_pub.put(bus.TrajectoryMsg(tick, {r: v for r, v in batch.items()},
+                                           final).encode())
             for v in batch.values():
                 v.clear()
 
+        def wait_for_ack(tick: int) -> None:
+            """Hold tick ``tick`` until the coordinator has acted on its batch."""
+            until = time.monotonic() + ACK_TIMEOUT_S
+            with got:
+                while acked[0] < tick and not done.is_set() and not stop.is_set():
+                    if time.monotonic() > until:
+                        log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
+                                    tick, ACK_TIMEOUT_S)
+                        return
+                    got.wait(0.05)
+
         clock = SimClock(scenario.speed)
         tick = 0
-        waited = 0.0
+        waited = waited_ack = 0.0
         started = time.monotonic()
         while not stop.is_set() and not done.is_set():
             if tick and tick % 2000 == 0:
                 wall = time.monotonic() - started
-                log.info("tick %d: %.2f ms per tick, %.2f ms waiting for agents, %.1fx real "
-                         "time", tick, 1e3 * wall / tick, 1e3 * waited / tick, sim.t / wall)
+                log.info("tick %d: %.2f ms per tick, %.2f ms waiting for agents, %.2f ms for "
+                         "the coordinator, %.1fx real time", tick, 1e3 * wall / tick,
+                         1e3 * waited / tick, 1e3 * waited_ack / tick, sim.t / wall)
             for r in robots:
                 st = states[r]
                 batch[r].append([st.t, st.x, st.y, st.theta])
             if tick % TRAJECTORY_BATCH_TICKS == 0:
-                flush()
+                flush(tick)
+                t_ack = time.monotonic()
+                wait_for_ack(tick)
+                waited_ack += time.monotonic() - t_ack
             for r in robots:
                 st = states[r]
                 near = st.nearest or (bus.NO_BODY, bus.NO_BODY)
@@ -338,7 +383,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
             states = sim.step(step)
             tick += 1
             clock.wait_until(sim.t)
-        flush(final=True)
+        flush(tick, final=True)
         token.undeclare()
         for s in subs:
             s.undeclare()

@@ -2,8 +2,9 @@
 
 It declares its liveliness token, waits for the coordinator's ready token, fetches its
 region, and then answers every state of its robot with a command (same tick), its
-newly covered cells and its intent.  Peers' states and intents, everyone's coverage
-deltas, coverage snapshots, new assignments and completion points update the brain.
+newly covered cells and its intent.  Peers' intents and coverage deltas (applied at
+the tick after theirs), the full coverage map on start, new assignments and completion
+points update the brain.
 Bad messages are logged and dropped.
 """
 
@@ -50,6 +51,22 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         lost: set[str] = set()
         spent = [0.0]
 
+        # Peers' intents and deltas of tick j wait here until this agent's tick j + 1
+        # (see fleet.bus): what the brain knows at a tick never depends on timing.
+        pending: list[bus.IntentMsg | bus.CoverageDeltaMsg] = []
+
+        def apply_pending(tick: int) -> None:
+            keep = []
+            for msg in pending:
+                if msg.tick >= tick:
+                    keep.append(msg)
+                elif isinstance(msg, bus.CoverageDeltaMsg):
+                    brain.merge_coverage(msg.cells)
+                elif msg.robot not in lost:
+                    brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
+                               ranks.get(msg.robot, -1), msg.x, msg.y)
+            pending[:] = keep
+
         def on_state(sample) -> None:
             msg = bus.decode_sample(sample, bus.RobotStateMsg, log)
             if msg is None or msg.robot != robot:
@@ -57,6 +74,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             near = None if msg.near_dx >= bus.NO_BODY else (msg.near_dx, msg.near_dy)
             t0 = time.perf_counter()
             with lock:
+                apply_pending(msg.tick)
                 command, covered = brain.tick(msg.x, msg.y, msg.theta, msg.v, msg.omega,
                                               msg.collisions, near)
                 spent[0] += time.perf_counter() - t0
@@ -66,32 +84,35 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 intent = (max(brain.state.cell, 0), brain.heading_to, brain.mode,
                           len(brain.visits))
                 with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
-                    cmd_pub.put(bus.CommandMsg(robot, msg.tick, *command).encode())
+                    # Deltas and intents before the command: through the router they reach
+                    # every peer before the state of the next tick does.
                     if covered:
-                        delta_pub.put(bus.CoverageDeltaMsg(robot, covered).encode())
+                        delta_pub.put(bus.CoverageDeltaMsg(robot, msg.tick, covered).encode())
                     # Intents go out when they change (and every second, as a heartbeat).
                     if intent != sent[0] or msg.tick % 20 == 0:
                         sent[0] = intent
                         intent_pub.put(bus.IntentMsg(
-                            robot, intent[0], [intent[1]] if intent[1] >= 0 else [],
+                            robot, msg.tick, intent[0], [intent[1]] if intent[1] >= 0 else [],
                             intent[2], intent[3], msg.x, msg.y).encode())
+                    cmd_pub.put(bus.CommandMsg(robot, msg.tick, *command).encode())
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
             if msg is None or msg.robot == robot or msg.robot not in ranks or msg.robot in lost:
                 return
             with lock:
-                brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
-                           ranks.get(msg.robot, -1), msg.x, msg.y)
+                pending.append(msg)
 
         def on_delta(sample) -> None:
             msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
-            if msg is not None:
+            if msg is not None and msg.robot != robot:
                 with lock:
-                    brain.merge_coverage(msg.cells)
+                    pending.append(msg)
 
-        def on_map(sample) -> None:
-            msg = bus.decode_sample(sample, bus.CoverageMapMsg, log)
+        def on_map(reply_sample) -> None:
+            """The full map, asked for once on (re)start: a late agent catches up.  The
+            periodic snapshots are not applied (they would arrive at no fixed tick)."""
+            msg = bus.decode_sample(reply_sample, bus.CoverageMapMsg, log)
             if msg is not None:
                 with lock:
                     brain.merge_coverage(msg.cells)
@@ -110,6 +131,13 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             except bus.MessageError:
                 return
             with lock:
+                for msg in [m for m in pending if m.robot == other]:
+                    pending.remove(msg)
+                    if isinstance(msg, bus.IntentMsg):  # where it was last
+                        brain.peer(other, msg.cell, msg.next[0] if msg.next else -1,
+                                   ranks.get(other, -1), msg.x, msg.y)
+                    else:
+                        brain.merge_coverage(msg.cells)
                 old = brain.peers.get(other)
                 if old is not None:  # its body stays where it stopped: a standing obstacle
                     # between its cell and the one it headed for (rank -1: both blocked)
@@ -130,7 +158,6 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.state_key(f, robot), on_state),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
             session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
-            session.declare_subscriber(bus.key(f, "coverage", "map"), on_map),
             session.declare_subscriber(bus.assign_key(f, robot), on_assign),
             session.declare_subscriber(bus.visits_key(f, robot), on_visits),
             session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),

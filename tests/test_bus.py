@@ -6,6 +6,7 @@ import pytest
 
 from fleet.bus import (
     MESSAGE_TYPES,
+    AckMsg,
     AssignmentMsg,
     CommandMsg,
     CoverageDeltaMsg,
@@ -27,10 +28,11 @@ from fleet.bus import (
 EXAMPLES = [
     RobotStateMsg("robot_1", 12, 0.6, 1.5, -2.0, 0.3, 0.1, 0.0, True, 2),
     CommandMsg("robot_2", 12, 0.25, -1.0),
-    TrajectoryMsg({"robot_1": [[0.0, 1.0, 2.0, 0.5]]}, False),
-    IntentMsg("robot_1", 17, [18, 19], "waiting", 3, 1.5, -2.0),
+    TrajectoryMsg(40, {"robot_1": [[0.0, 1.0, 2.0, 0.5]]}, False),
+    AckMsg(40),
+    IntentMsg("robot_1", 12, 17, [18, 19], "waiting", 3, 1.5, -2.0),
     VisitsMsg("robot_2", [[1.0, 2.0, 30.0, 40.0]]),
-    CoverageDeltaMsg("robot_3", [4, 5, 6]),
+    CoverageDeltaMsg("robot_3", 12, [4, 5, 6]),
     CoverageMapMsg(100, [1, 2, 3], 4.5),
     AssignmentMsg("robot_1", 2, [7, 8, 9]),
     ProgressMsg(3.0, 41.5, 83, 200, {"robot_1": {"state": "sweeping"}}),
@@ -56,7 +58,7 @@ def test_every_message_type_has_an_example():
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1, "omega": 0}', "lacks field"),
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1.5, "v": 0, "omega": 0}', "integer"),
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1, "v": 0, "omega": NaN}', "finite"),
-    (b'{"schema": 1, "type": "coverage_delta", "robot": "r", "cells": [1, -2]}', "cell ids"),
+    (b'{"schema": 1, "type": "coverage_delta", "robot": "r", "tick": 0, "cells": [1, -2]}', "cell ids"),
     (b'{"schema": 1, "type": "done", "reason": "x", "t": 0, "extra": 1}', "unknown fields"),
 ])
 def test_bad_messages_are_one_line_errors(payload, error):

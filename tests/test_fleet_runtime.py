@@ -166,32 +166,54 @@ GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 1, "type": "cmd", "robot":
            b'{"schema": 9}', json.dumps({"schema": 1, "type": "done", "reason": 3}).encode()]
 
 
-def test_garbage_on_every_key_is_logged_and_dropped(tmp_path):
-    out = tmp_path / "run"
+def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None) -> dict:
+    """Launch a fleet, call ``during(endpoint)`` once it is under way, wait for the end."""
+    procs, endpoint = launch(scenario, out, view_args)
+    try:
+        if during is not None:
+            assert wait_progress(endpoint, scenario.fleet, 5.0, 180.0)
+            during(endpoint)
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        for name, p in procs.items():
+            assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+    finally:
+        stop_all(procs)
+    return procs
+
+
+def test_garbage_is_dropped_and_changes_nothing(tmp_path):
+    """Garbage on every key is logged and dropped by every process (viewer feed
+    included), and the run is the same tick for tick as a clean run of the same
+    scenario: lockstep runs are reproducible whatever the timing."""
+    clean_out, out = tmp_path / "clean", tmp_path / "run"
     scenario = scenario_for(out, k=2)
     f = scenario.fleet
     keys = [bus.state_key(f, "robot_1"), bus.cmd_key(f, "robot_1"),
             bus.intent_key(f, "robot_2"), bus.key(f, "coverage", "delta"),
             bus.key(f, "coverage", "map"), bus.assign_key(f, "robot_1"),
             bus.visits_key(f, "robot_2"), bus.key(f, "progress"), bus.key(f, "done"),
-            bus.key(f, "sim", "trajectory")]
-    procs, endpoint = launch(scenario, out, ["--save", str(tmp_path / "live.rrd")])
-    try:
-        assert wait_progress(endpoint, f, 5.0, 180.0)
+            bus.key(f, "sim", "trajectory"), bus.key(f, "sim", "ack")]
+
+    def publish_garbage(endpoint: str) -> None:
         with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
             for key in keys:
                 for payload in GARBAGE:
                     session.put(key, payload)
-        procs["coordinator"].wait(timeout=300)
-        assert procs["coordinator"].returncode == 0
-        for name, p in procs.items():
-            assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
-        logs = "".join((out / f"{n}.log").read_text() for n in procs)
-        assert "dropped a message" in logs
-        assert "Traceback" not in logs
-        assert check_record(out)["record"]["completed"] is True
-    finally:
-        stop_all(procs)
+
+    procs = run_to_end(scenario, out, ["--save", str(tmp_path / "live.rrd")],
+                       publish_garbage)
+    logs = "".join((out / f"{n}.log").read_text() for n in procs)
+    assert "dropped a message" in logs
+    assert "Traceback" not in logs
+    assert check_record(out)["record"]["completed"] is True
+
+    clean = FleetScenario(**{**scenario.__dict__, "fleet": f + "c", "out": str(clean_out)})
+    run_to_end(clean, clean_out)
+    assert (clean_out / "trajectories.csv").read_bytes() == \
+        (out / "trajectories.csv").read_bytes()
+    assert json.loads((clean_out / "run.json").read_text())["metrics"] == \
+        json.loads((out / "run.json").read_text())["metrics"]
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
