@@ -64,9 +64,14 @@ def _sweep(mask, points, radius):
 def swept_mask(shape: tuple[int, int], points_px: np.ndarray, radius_px: float) -> np.ndarray:
     """Pixels whose centre lies within ``radius_px`` of the polyline ``points_px`` (row, col)."""
     mask = np.zeros(shape, dtype=bool)
+    sweep_into(mask, points_px, radius_px)
+    return mask
+
+
+def sweep_into(mask: np.ndarray, points_px: np.ndarray, radius_px: float) -> None:
+    """Set, in place, the pixels ``swept_mask`` would return (for growing a sweep)."""
     if len(points_px):
         _sweep(mask, np.ascontiguousarray(points_px, dtype=np.float64), float(radius_px) + 1e-9)
-    return mask
 
 
 def path_length(points: np.ndarray) -> float:

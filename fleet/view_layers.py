@@ -15,7 +15,7 @@ import numpy as np
 from fleet.fleet_world import FleetWorld
 from fleet.footprint import coverage_radius_px
 from fleet.maps import FREE, OCCUPIED
-from fleet.metrics import TURN_THRESHOLD_RAD, swept_mask
+from fleet.metrics import TURN_THRESHOLD_RAD, sweep_into
 from fleet.render import ROBOT_COLOURS
 
 CROP_MARGIN_PX = 4
@@ -153,7 +153,7 @@ class SweepTracker:
         joined = xy if tally.last_xy is None else np.vstack([tally.last_xy, xy])
         occ = self.world.floor.occ
         pr, pc = occ.world_to_pixel(joined[:, 0], joined[:, 1])
-        self.swept |= swept_mask(occ.shape, np.column_stack([pr, pc]), self.radius_px)
+        sweep_into(self.swept, np.column_stack([pr, pc]), self.radius_px)
         steps = np.diff(joined, axis=0)
         tally.path_length_m += float(np.hypot(*steps.T).sum()) if len(steps) else 0.0
         steps = steps[np.hypot(*steps.T) > 1e-9]

@@ -4,7 +4,8 @@ It only listens, so it works the same wherever the agents run: the simulator's
 trajectory batches (robots, trails, swept floor, metrics), the coordinator's
 assignments (regions) and the agents' intents (next cells).  Callbacks decode and
 queue; the main loop logs.  Grid layers (regions, swept floor) go out through a
-``GridPacer``; the rest once per trajectory batch (1 sim s).  The loop ends when the
+``GridPacer``, the metrics every METRICS_EVERY_S sim seconds, the robots once per
+trajectory batch (1 sim s).  The loop ends when the
 simulator's final batch has arrived (the simulator sends it once the run is over), or
 on ``stop``.
 """
@@ -27,6 +28,7 @@ from fleet.runtime import wait_for_token
 from fleet.view_layers import SweepTracker
 
 log = logging.getLogger("fleet.view")
+METRICS_EVERY_S = 2.0  # time-series points per sim second: enough for runs of minutes
 
 
 def rows_of(msg: bus.TrajectoryMsg, robots: list[str]) -> dict[str, np.ndarray]:
@@ -55,6 +57,7 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
     view = FleetView(rec, world, robots)
     tracker = SweepTracker(world, robots)
     pacer = pacer or GridPacer()
+    metrics_pacer = GridPacer(wall_s=0.0, sim_s=METRICS_EVERY_S)
     view.log_static()
     inbox: queue.Queue = queue.Queue()
 
@@ -104,7 +107,8 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
                     tracker.add(r, rows)
                 view.set_time(tracker.t)
                 view.log_robots(batch, tracker.t)
-                view.log_metrics(tracker)
+                if msg.final or metrics_pacer.due(tracker.t):
+                    view.log_metrics(tracker)
                 if msg.final or pacer.due(tracker.t):
                     if regions_changed:
                         view.log_regions()

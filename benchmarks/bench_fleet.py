@@ -1,0 +1,63 @@
+"""Fleet speed-up through the real runtime: `fleet up` with 1, 3 and 8 robots per map.
+
+    python benchmarks/bench_fleet.py MAP.yaml [MAP.yaml ...] [--robots 1,3,8] [--speed max]
+
+Each run is a real `fleet up` (coordinator, simulator and one agent process per robot
+on loopback, lockstep), headless and without a recording.  Robots start spread over
+the floor from its centre (the 1-robot run starts at the centre), so every run of a map
+shares the start area.  Prints one markdown row per run: completed, recomputed floor
+coverage (the run record's), makespan [sim s], makespan over the 1-robot makespan,
+wall time and sim/wall, and the collision count from the run record.  Progress goes
+to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def run_fleet(map_path: Path, robots: int, out: Path) -> tuple[int, float, dict]:
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "fleet.cli", "up", "--robots", str(robots),
+                           "--map", str(map_path), "--out", str(out), "--no-recording"],
+                          capture_output=True, text=True, start_new_session=True)
+    wall = time.monotonic() - t0
+    record = out / "run.json"
+    data = json.loads(record.read_text()) if record.exists() else {}
+    return proc.returncode, wall, data
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("maps", nargs="+", type=Path)
+    ap.add_argument("--robots", default="1,3,8")
+    args = ap.parse_args()
+    counts = [int(k) for k in args.robots.split(",")]
+    print("| map | robots | exit | completed | floor coverage % | makespan s | vs 1 robot "
+          "| wall s | sim / wall |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for map_path in args.maps:
+            base = None
+            for k in counts:
+                print(f"{map_path.stem}: {k} robots ...", file=sys.stderr, flush=True)
+                code, wall, data = run_fleet(map_path, k, Path(tmp) / f"{map_path.stem}-{k}")
+                m = data.get("metrics", {})
+                makespan = float(m.get("makespan_s", float("nan")))
+                if k == 1:
+                    base = makespan
+                ratio = f"{makespan / base:.2f}" if base else "-"
+                print(f"| {map_path.stem} | {k} | {code} | {data.get('completed')} | "
+                      f"{m.get('coverage_pct', float('nan')):.1f} | {makespan:.0f} | {ratio} | "
+                      f"{wall:.0f} | {makespan / wall:.1f} |", flush=True)
+                print(f"  done in {wall:.0f} s", file=sys.stderr, flush=True)
+
+
+if __name__ == "__main__":
+    main()
