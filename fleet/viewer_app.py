@@ -72,11 +72,21 @@ def start_viewer(web: bool | None = None) -> tuple[subprocess.Popen, str, str | 
 
 
 def stop_viewer(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """SIGTERM the viewer's process group, SIGKILL what is left after ``grace_s``."""
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGTERM)
+    until = time.monotonic() + grace_s
+    while time.monotonic() < until and _group_alive(proc):
+        time.sleep(0.05)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def _group_alive(proc: subprocess.Popen) -> bool:
+    proc.poll()  # reap the wrapper, else its zombie keeps the group alive
     try:
-        proc.wait(grace_s)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+        os.killpg(proc.pid, 0)
+    except ProcessLookupError:
+        return False
+    return True

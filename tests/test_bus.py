@@ -58,7 +58,8 @@ def test_every_message_type_has_an_example():
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1, "omega": 0}', "lacks field"),
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1.5, "v": 0, "omega": 0}', "integer"),
     (b'{"schema": 1, "type": "cmd", "robot": "r", "tick": 1, "v": 0, "omega": NaN}', "finite"),
-    (b'{"schema": 1, "type": "coverage_delta", "robot": "r", "tick": 0, "cells": [1, -2]}', "cell ids"),
+    (b'{"schema": 1, "type": "coverage_delta", "robot": "r", "tick": 0, "cells": [1, -2]}',
+     "cell ids"),
     (b'{"schema": 1, "type": "done", "reason": "x", "t": 0, "extra": 1}', "unknown fields"),
 ])
 def test_bad_messages_are_one_line_errors(payload, error):

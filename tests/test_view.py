@@ -7,6 +7,8 @@ import itertools
 import json
 import subprocess
 import sys
+import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +30,7 @@ from fleet.view_layers import (
     polyline_vertices,
     region_labels,
 )
+from fleet.viewer_app import start_viewer, stop_viewer, wait_for_port
 
 
 @pytest.fixture(scope="module")
@@ -158,3 +161,30 @@ def test_replay_of_a_plan_record_and_bad_records(world, tmp_path):
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 2
         assert "error" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def listening_addresses(port: int) -> set[str]:
+    """IPv4 addresses with a TCP listener on ``port`` (from /proc/net/tcp)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if state == "0A" and int(p, 16) == port:
+            found.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return found
+
+
+def test_web_viewer_serves_on_loopback_only():
+    proc, grpc_url, web_url = start_viewer(web=True)
+    try:
+        grpc_port = int(grpc_url.rsplit(":", 1)[1].split("/")[0])
+        web_port = int(web_url.split(":")[2].split("/")[0])
+        assert wait_for_port(web_port, 20.0)
+        assert listening_addresses(grpc_port) == {"127.0.0.1"}
+        assert listening_addresses(web_port) == {"127.0.0.1"}
+        with urllib.request.urlopen(web_url, timeout=10) as reply:
+            assert reply.status == 200
+    finally:
+        stop_viewer(proc)
+    assert proc.poll() is not None
+    assert listening_addresses(grpc_port) == set()
