@@ -165,6 +165,19 @@ class Simulator:
         return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc,
                                      radius_m / self.occ.resolution_m))
 
+    def _wall_clearance(self, a: tuple[float, float], low_m: float, high_m: float) -> float:
+        """The largest radius in [low_m, high_m] [m] at which a disk at ``a`` is clear
+        (by bisection, to 1e-7 m; ``low_m`` when even that overlaps)."""
+        for _ in range(40):
+            if high_m - low_m < 1e-7:
+                break
+            mid = 0.5 * (low_m + high_m)
+            if self._wall_clear(a, a, mid):
+                low_m = mid
+            else:
+                high_m = mid
+        return low_m
+
     def pose_is_free(self, x: float, y: float, radius_m: float) -> bool:
         """True when a disk at (x, y) overlaps no wall."""
         return self._wall_clear((x, y), (x, y), radius_m)
@@ -251,6 +264,10 @@ class Simulator:
         # The arc lies within its sagitta of the chord: check the chord with that margin.
         sagitta = abs(v * dt) * min(abs(w * dt), math.pi) / 8
         radius = spec.radius_m + sagitta + CONTACT_GAP_M
+        if not self._wall_clear(a, a, radius):
+            # Already this close (stopped at contact, then the arc margin): it may leave
+            # or slide, but get no closer than it is.
+            radius = self._wall_clearance(a, spec.radius_m, radius)
         stop = 1.0
         hit = ""
         if math.hypot(x1 - st.x, y1 - st.y) > 0:

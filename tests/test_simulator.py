@@ -147,6 +147,29 @@ def test_driving_into_a_corner_stops_at_the_walls():
     assert sim.collisions[0].with_what == "wall"
 
 
+def test_a_robot_touching_a_wall_can_leave_it_but_not_press_on():
+    """After contact the robot may drive off or along the wall (on arcs, whose margin
+    would otherwise put the start itself in collision), but never closer."""
+    sim = Simulator(room(40, 60), {"r": SimRobot(0.15, FAST)})
+    sim.reset(0, {"r": (1.5, 1.0, -math.pi / 2)})  # heading for the bottom wall
+    for _ in range(40):
+        sim.step({"r": (1.0, 0.0)})
+    s = sim.states["r"]
+    touching = s.y
+    assert touching == pytest.approx(0.05 + 0.15, abs=2e-3) and sim.collisions
+    hits = len(sim.collisions)
+    sim.step({"r": (0.5, 0.0)})  # pressing on: stays
+    assert sim.states["r"].y == pytest.approx(touching, abs=1e-6)
+    assert len(sim.collisions) == hits + 1
+    for _ in range(25):  # turn to leave at an angle, on arcs
+        sim.step({"r": (0.0, 2.0)})
+    for _ in range(20):
+        sim.step({"r": (0.3, 0.4)})
+        assert_no_overlap(sim)
+    assert sim.states["r"].y > touching + 0.05
+    assert len(sim.collisions) == hits + 1  # leaving is no collision
+
+
 def test_lidar_ranges_match_geometry():
     occ = room(100, 160)  # walls at x <= 0.05, x >= 7.95, y <= 0.05, y >= 4.95
     spec = LidarSpec(beams=4, range_m=20.0)  # beams at -pi, -pi/2, 0, pi/2
