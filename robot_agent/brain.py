@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.fleet_world import FleetWorld
+from fleet.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
 from robot_agent.binn import BinnParams, local_activity_step
 from robot_agent.controller import ControllerParams, WaypointFollower
@@ -34,6 +34,7 @@ from robot_agent.planner import (
     sweep_axis,
 )
 
+LEAVE_PX = 0.25  # see AgentBrain._way_out
 GUARD_M = 0.06  # free space kept in front of a robot towards a peer [m]
 
 
@@ -155,9 +156,11 @@ class AgentBrain:
             if self.resume is not None:
                 start = self.resume
             else:
-                anchor = self.world.grid.anchors[self.state.cell]
-                start = (int(anchor[0]), int(anchor[1]))
-                lead = anchor[None, :]
+                start = self._way_out(a)
+                if start is None:
+                    anchor = self.world.grid.anchors[self.state.cell]
+                    start = (int(anchor[0]), int(anchor[1]))
+                lead = np.array([[start[0] + 0.5, start[1] + 0.5]])
             pixels = pixel_path(fl.reachable, start, target)
             if pixels is None:
                 continue
@@ -169,6 +172,29 @@ class AgentBrain:
                 continue
             self.pending_resume = origin
             return self.world.to_xy(np.concatenate([lead, rest]))
+        return None
+
+    def _way_out(self, here_px: np.ndarray, search_px: int = 8) -> tuple[int, int] | None:
+        """The nearest reachable lattice pixel the robot can drive to straight from where
+        it stands (``here_px``, lattice (row, col)), or None.
+
+        The robot may stand closer to a wall than planning allows, even touching it
+        after a bump, so this one leg is checked with its true radius from a point
+        LEAVE_PX along it: it must lead away from whatever the robot touches."""
+        fl = self.world.floor
+        true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+        r0, c0 = int(here_px[0]), int(here_px[1])
+        h, w = fl.reachable.shape
+        top, left = max(r0 - search_px, 0), max(c0 - search_px, 0)
+        rows, cols = np.nonzero(fl.reachable[top:min(r0 + search_px + 1, h),
+                                             left:min(c0 + search_px + 1, w)])
+        goals = np.column_stack([rows + top + 0.5, cols + left + 0.5])
+        gaps = np.hypot(*(goals - here_px).T)
+        for k in np.argsort(gaps)[:64]:
+            lead = here_px + (goals[k] - here_px) * min(LEAVE_PX / max(gaps[k], 1e-9), 1.0)
+            if segment_is_clear(fl.blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
+                                true_px):
+                return int(goals[k][0]), int(goals[k][1])
         return None
 
     # -- planning --------------------------------------------------------------------
