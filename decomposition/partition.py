@@ -104,6 +104,9 @@ def _check_inputs(mask, passable, starts, speeds):
         raise DecompositionError(f"need {k} speeds, all > 0; got {speeds.tolist()}")
 
 
+TIE_BREAK = 0.05  # cells of straight-line distance added per cell of geodesic distance
+
+
 def decompose(mask: np.ndarray, starts: list[tuple[int, int]] | np.ndarray,
               speeds: list[float] | np.ndarray | None = None, method: str = "geodesic",
               passable: np.ndarray | None = None, tolerance: float = 1.01,
@@ -144,10 +147,17 @@ def decompose(mask: np.ndarray, starts: list[tuple[int, int]] | np.ndarray,
     local_starts = graph.index[starts[:, 0], starts[:, 1]]  # -1 where a robot stands off mask
     targets = speeds_arr / speeds_arr.sum() * graph.n
     if method == "geodesic":
-        labels, iterations = _geodesic(dist, targets, tolerance, max_iterations)
+        # Ties (robots side by side see many cells at the same geodesic distance) are
+        # broken by the straight-line distance, so that biases can split them.
+        straight = np.hypot(*(graph.cells[None, :, :] - starts[:, None, :]).transpose(2, 0, 1))
+        cost = dist + TIE_BREAK * straight
+        labels, iterations = _geodesic(cost, targets, tolerance, max_iterations)
+        neighbours = _ring_neighbours(graph)
+        # The tie-break may cut a sliver off a region: hand it to the region it touches.
+        labels = _reattach(graph, neighbours, labels, np.where(np.isfinite(cost), cost, np.inf))
     else:
         labels, iterations = _darp(graph, dist, targets, tolerance, max_iterations)
-    neighbours = _ring_neighbours(graph)
+        neighbours = _ring_neighbours(graph)
     labels = _trade(neighbours, labels.astype(np.int64), dist, local_starts, targets,
                     tolerance, graph.n)
     return Decomposition(graph, labels.astype(np.int32), local_starts, speeds_arr, dist,
@@ -155,22 +165,33 @@ def decompose(mask: np.ndarray, starts: list[tuple[int, int]] | np.ndarray,
 
 
 def _geodesic(dist, targets, tolerance, max_iterations):
-    """Adapt additive biases b_k until argmin_k d_k - b_k has the target areas."""
-    k, n = dist.shape
+    """Adapt additive biases b_k until argmin_k d_k - b_k has the target areas.
+
+    The step is the spread of the robots' distance differences (large for robots far
+    apart, about a cell for robots side by side) over the iteration count, so the
+    biases settle finely enough to split cells whose distances differ only by the
+    tie-break; the best labels seen are kept."""
+    k = dist.shape[0]
     bias = np.zeros(k)
     finite = np.where(np.isfinite(dist), dist, np.inf)
-    scale = float(np.sqrt(n))
-    labels = np.argmin(finite, axis=0)
+    spread = finite - np.min(finite, axis=0)
+    spread = spread[np.isfinite(spread)]
+    scale = max(float(np.percentile(spread, 90)) if spread.size else 1.0, 1.0)
+    labels = best = np.argmin(finite, axis=0)
+    best_error = np.inf
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         labels = np.argmin(finite - bias[:, None], axis=0)
         counts = np.bincount(labels, minlength=k)
-        if np.max(counts / targets) <= tolerance:
+        error = float(np.max(counts / targets))
+        if error < best_error:
+            best, best_error = labels, error
+        if error <= tolerance:
             break
-        step = 0.5 * scale / np.sqrt(iterations)
+        step = 0.5 * scale / iterations
         bias += step * (targets - counts) / targets
         bias -= bias.mean()
-    return labels, iterations
+    return best, iterations
 
 
 def _darp(graph, dist, targets, tolerance, max_iterations):
