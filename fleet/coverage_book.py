@@ -74,7 +74,7 @@ class CoverageBook:
         todo = ~self.covered & ~self.blocked
         if not robots or not todo.any():
             return
-        cells = _distinct_cells([positions[r] for r in robots], self.world)
+        cells = distinct_cells([positions[r] for r in robots], self.world)
         blocks = grid.blocks[cells]
         if todo.sum() < len(robots):
             # Fewer cells than robots: each cell to its nearest robot.
@@ -139,7 +139,7 @@ class CoverageBook:
         return False
 
 
-def _distinct_cells(cells: list[int], world: FleetWorld) -> np.ndarray:
+def distinct_cells(cells: list[int], world: FleetWorld) -> np.ndarray:
     """Robot cells, with a robot that shares a cell moved to a free neighbouring cell."""
     out: list[int] = []
     for c in cells:

@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.coverage_book import CoverageBook
+from decomposition import DecompositionError, decompose
+from fleet.coverage_book import CoverageBook, distinct_cells
 from fleet.fleet_world import FleetWorld
 from fleet.footprint import coverage_radius_px
-from fleet.metrics import swept_mask
+from fleet.metrics import sweep_into
 from fleet.simulator import Simulator
 from robot_agent.brain import AgentBrain
 from robot_agent.completion import choose_visit_points, completion_candidates
@@ -45,8 +46,9 @@ class FleetResult:
 
 def completion_points(world: FleetWorld, rows: dict[str, list], book: CoverageBook
                       ) -> dict[str, np.ndarray]:
-    """Floor the fleet's paths missed, as visit points per alive robot (its region's):
-    rows (x [m], y [m], origin row, origin col [lattice px]), see ``AgentBrain.visit``."""
+    """Floor the fleet's paths missed, as visit points per alive robot (balanced, see
+    ``share_points``): rows (x [m], y [m], origin row, origin col [lattice px]), see
+    ``AgentBrain.visit``."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     swept = np.zeros(fl.occ.shape, dtype=bool)
@@ -55,26 +57,52 @@ def completion_points(world: FleetWorld, rows: dict[str, list], book: CoverageBo
             continue
         xy = np.array(traj)[:, 1:3]
         r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
-        swept |= swept_mask(fl.occ.shape, np.column_stack([r, c]), cover_px)
+        sweep_into(swept, np.column_stack([r, c]), cover_px)
     missed = world.measured_floor & ~swept
     candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
                                                 fl.clear_radius_px)
     chosen = choose_visit_points(missed, candidates / fl.scale, cover_px,
                                  FLEET_MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2)
-    alive = [r for r in book.robots if r in book.alive]
-    plan: dict[str, list[np.ndarray]] = {r: [] for r in alive}
+    alive = [r for r in book.robots if r in book.alive and rows[r]]
     if not alive:
         return {}
+    points = []
     for row, col, _, index in chosen:
         x, y = fl.lattice.pixel_to_world(np.array(row * fl.scale), np.array(col * fl.scale))
-        cell = world.cell_of(float(x), float(y))
-        owner = book.robots[book.owner[cell]] if cell >= 0 and book.owner[cell] >= 0 else None
-        if owner not in plan:
-            last = {r: np.array(rows[r][-1][1:3]) for r in alive}
-            owner = min(alive, key=lambda r: float(np.hypot(*(last[r] - (x, y)))))
         origin = origins[int(index)]
-        plan[owner].append(np.array([float(x), float(y), origin[0], origin[1]]))
-    return {r: np.array(p).reshape(-1, 4) for r, p in plan.items()}
+        points.append(np.array([float(x), float(y), origin[0], origin[1]]))
+    here = {r: np.array(rows[r][-1][1:3]) for r in alive}
+    owners = share_points(world, np.array(points).reshape(-1, 4), here)
+    plan = {r: np.array([p for p, o in zip(points, owners, strict=True) if o == r]).reshape(-1, 4)
+            for r in alive}
+    return plan
+
+
+def share_points(world: FleetWorld, points: np.ndarray, here: dict[str, np.ndarray]
+                 ) -> list[str]:
+    """The robot that visits each point (x [m], y [m], ...): a balanced geodesic split of
+    the cells that hold points among the robots where they stand (``decompose`` over the
+    point cells, crossing any cell), so the robots finish their tours together; a point
+    without a cell, or every point when the split fails, goes to the nearest robot."""
+    robots = sorted(here)
+    nearest = [min(robots, key=lambda r: float(np.hypot(*(here[r] - p[:2])))) for p in points]
+    if len(robots) < 2 or len(points) == 0:
+        return nearest
+    grid = world.grid
+    cells = world.cells_of(points[:, :2])
+    with_points = np.unique(cells[cells >= 0])
+    robot_cells = distinct_cells([world.cell_of(*here[r]) for r in robots], world)
+    if len(with_points) < len(robots) or (robot_cells < 0).any():
+        return nearest
+    mask = np.zeros(grid.shape, dtype=bool)
+    mask[grid.blocks[with_points, 0], grid.blocks[with_points, 1]] = True
+    try:
+        result = decompose(mask, grid.blocks[robot_cells], passable=grid.index >= 0)
+    except DecompositionError:
+        return nearest
+    labels = result.lattice[grid.blocks[:, 0], grid.blocks[:, 1]]
+    return [robots[int(labels[c])] if c >= 0 and labels[c] >= 0 else n
+            for c, n in zip(cells.tolist(), nearest, strict=True)]
 
 
 def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, float, float]],

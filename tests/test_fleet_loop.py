@@ -8,7 +8,7 @@ from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
 from fleet.coverage_book import CoverageBook
-from fleet.fleet_loop import run_fleet
+from fleet.fleet_loop import run_fleet, share_points
 from fleet.fleet_world import build_world, spread_start_poses
 from fleet.footprint import RobotSpec
 from fleet.maps import load_map
@@ -122,3 +122,20 @@ def test_cells_a_lost_body_walls_off_are_blocked(tmp_map):
     assert not book.blocked[room_cell]
     todo = ~book.covered & ~book.blocked
     assert todo.sum() > 50 and set(np.nonzero(todo)[0]) == set(book.cells_of("robot_1"))
+
+
+def test_completion_points_are_shared_evenly(small_world):
+    """Points bunched on one side of the floor still go to every robot in even shares
+    (the nearest robot would get them all)."""
+    _, world = small_world
+    anchors = world.to_xy(world.grid.anchors)
+    left = anchors[anchors[:, 0] < np.median(anchors[:, 0])]
+    points = np.column_stack([left, np.zeros((len(left), 2))])
+    poses = spread_start_poses(world, 3)
+    here = {f"robot_{i + 1}": np.array(p[:2]) for i, p in enumerate(poses)}
+    owners = share_points(world, points, here)
+    counts = [owners.count(r) for r in sorted(here)]
+    assert sum(counts) == len(points)
+    assert max(counts) <= 1.1 * min(counts), counts
+    nearest = [min(here, key=lambda r: float(np.hypot(*(here[r] - p[:2])))) for p in points]
+    assert max(nearest.count(r) for r in here) > 1.3 * max(counts)  # what it fixes
