@@ -32,6 +32,10 @@ from fleet.simulator import SimRobot, Simulator
 
 log = logging.getLogger("fleet")
 TRAJECTORY_BATCH_TICKS = 20  # the simulator sends the coordinator its rows every 1 s
+# A live agent that has not answered a tick after this long stands still for it.  Long:
+# a dead or frozen agent is dropped by its liveliness lease (3 s) well before, and a
+# timeout under load (a lazy numba compile on a busy machine) would break lockstep.
+REPLY_TIMEOUT_S = 30.0
 ACK_TIMEOUT_S = 60.0  # completion points on a big map take a while; beyond this, go on
 STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
 BLOCK = zenoh.CongestionControl.BLOCK
@@ -253,7 +257,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
 
 
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
-            reply_timeout_s: float = 2.0) -> int:
+            reply_timeout_s: float = REPLY_TIMEOUT_S) -> int:
     """Simulate the fleet's robots on the bus until the coordinator says done."""
     f = scenario.fleet
     occ = load_map(scenario.map)
@@ -377,6 +381,11 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                     until = time.monotonic() + reply_timeout_s
                     while time.monotonic() < until and not done.is_set() and waiting_for():
                         got.wait(0.05)
+                    if waiting_for() and not done.is_set():
+                        late = [r for r in robots if r in alive_agents and states[r].alive
+                                and (r not in commands or commands[r].tick < tick)]
+                        log.warning("tick %d: no command from %s in %.0f s; they stand still",
+                                    tick, ", ".join(late), reply_timeout_s)
                 step = {r: (m.v, m.omega) for r, m in commands.items()
                         if m.tick == tick or scenario.speed is not None}
             waited += time.monotonic() - t_wait
