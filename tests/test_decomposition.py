@@ -86,6 +86,25 @@ def test_partitioning_what_remains_from_where_robots_are():
     assert np.all(dist > 0) and np.all(np.isfinite(dist))  # each robot can reach its region
 
 
+@pytest.mark.parametrize("name", ["aws_small_warehouse", "intel_lab"])
+def test_sparse_cells_among_robots_side_by_side_are_split_evenly(name):
+    """Late in a run what remains (or the floor-completion points) is a sparse set of
+    cells, and the robots often stand together: the split must still be even."""
+    fl = prepare_floor(load_map(shared_map(name)), RobotSpec(0.15), "center")
+    grid, _ = coverage_grid(fl)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        cells = rng.choice(grid.n_cells, 362, replace=False)
+        mask = np.zeros(grid.shape, dtype=bool)
+        mask[grid.blocks[cells, 0], grid.blocks[cells, 1]] = True
+        first = int(rng.integers(grid.n_cells))
+        beside = [int(c) for c in grid.neighbours[first] if c >= 0]
+        starts = grid.blocks[[first, beside[0], beside[-1]]]
+        d = decompose(mask, starts, passable=grid.index >= 0)
+        assert d.imbalance <= 1.10, (name, d.imbalance)
+        assert (d.lattice[mask] >= 0).all()
+
+
 def test_bad_input_is_a_clear_error():
     mask = generated_cells(1)
     cells = np.argwhere(mask)
