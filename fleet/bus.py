@@ -5,6 +5,7 @@ Keys (``<f>`` is the fleet name):
     fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> agent)
     fleet/<f>/sim/trajectory       states of the last ticks, batched  (sim -> coordinator)
     fleet/<f>/sim/ack              coordinator done with a batch      (coordinator -> sim)
+    fleet/<f>/sim/history          all rows so far, queryable         (coordinator -> viewer)
     fleet/<f>/robot/<id>/cmd       velocity command for a tick        (agent -> sim)
     fleet/<f>/robot/<id>/intent    cells the agent is heading for     (agent -> peers)
     fleet/<f>/coverage/delta       newly covered cells                (agents -> coordinator)

@@ -74,8 +74,10 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
     with zenoh.open(bus.session_config("router", listen=listen)) as session:
         pubs = {r: session.declare_publisher(bus.assign_key(f, r), congestion_control=BLOCK,
                                              express=True) for r in robots}
+        # Everything an agent must see before the next state is express, like the states
+        # themselves: a batched message could be overtaken by an express one.
         visits_pubs = {r: session.declare_publisher(bus.visits_key(f, r),
-                                                    congestion_control=BLOCK)
+                                                    congestion_control=BLOCK, express=True)
                        for r in robots}
         map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
         progress_pub = session.declare_publisher(bus.key(f, "progress"))
@@ -109,6 +111,13 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
             with lock:
                 query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
 
+        def on_history_query(query) -> None:
+            """Every trajectory row so far, so a late viewer catches up."""
+            with lock:
+                history = {r: [list(row) for row in v] for r, v in rows.items()}
+                reply = bus.TrajectoryMsg(last_tick[0], history, False)
+            query.reply(bus.key(f, "sim", "history"), reply.encode())
+
         def on_delta(sample) -> None:  # (4)
             msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
             if msg is not None:
@@ -118,6 +127,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         final = threading.Event()
         batches = threading.Condition(lock)
         pending_ticks: list[int] = []  # batches to act on and ack, in arrival order
+        last_tick = [0]
 
         def on_trajectory(sample) -> None:
             msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
@@ -125,6 +135,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 return
             with batches:
                 pending_ticks.append(msg.tick)
+                last_tick[0] = max(last_tick[0], msg.tick)
                 batches.notify()
                 for r, batch in msg.rows.items():
                     if r not in rows or not isinstance(batch, list):
@@ -165,6 +176,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         subs = [
             session.declare_queryable(bus.key(f, "assign", "*"), on_assign_query),
             session.declare_queryable(bus.key(f, "coverage", "map"), on_map_query),
+            session.declare_queryable(bus.key(f, "sim", "history"), on_history_query),
             session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
             session.declare_subscriber(bus.key(f, "sim", "trajectory"), on_trajectory),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),

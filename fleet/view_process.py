@@ -83,12 +83,18 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
             for reply in session.get(bus.assign_key(f, r), timeout=5.0):
                 if reply.ok is not None:
                     inbox.put(bus.decode_sample(reply.ok, bus.AssignmentMsg, log))
+        # The rows so far, in case the run started before we did (live batches that
+        # overlap them are trimmed by time below).
+        first = [bus.decode_sample(reply.ok, bus.TrajectoryMsg, log)
+                 for reply in session.get(bus.key(f, "sim", "history"), timeout=10.0)
+                 if reply.ok is not None]
         log.info("viewer recording %s", save or grpc_url)
         regions_changed = True
+        seen_t: dict[str, float] = {}  # the last row time logged per robot
         code = 1
         while not stop.is_set():
             try:
-                msg = inbox.get(timeout=0.5)
+                msg = first.pop(0) if first else inbox.get(timeout=0.5)
             except queue.Empty:
                 continue
             if msg is None:
@@ -102,7 +108,10 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
             elif isinstance(msg, bus.DoneMsg):
                 log.info("t=%.1f the coordinator says the run is over: %s", msg.t, msg.reason)
             elif isinstance(msg, bus.TrajectoryMsg):
-                batch = rows_of(msg, robots)
+                batch = {r: rows[rows[:, 0] > seen_t.get(r, -np.inf)]
+                         for r, rows in rows_of(msg, robots).items()}
+                batch = {r: rows for r, rows in batch.items() if len(rows)}
+                seen_t.update({r: float(rows[-1, 0]) for r, rows in batch.items()})
                 for r, rows in batch.items():
                     tracker.add(r, rows)
                 view.set_time(tracker.t)
