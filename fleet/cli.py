@@ -340,12 +340,12 @@ def _interrupt_on_signals() -> None:
 
 def _wait_for_interrupt() -> None:
     """Block until Ctrl-C or SIGTERM."""
+    import contextlib
+
     _interrupt_on_signals()
-    try:
+    with contextlib.suppress(KeyboardInterrupt):  # the interrupt is the way out
         while True:
             time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
 
 
 @app.command()
