@@ -164,6 +164,19 @@ class TrajectoryMsg(Message):
     final: bool = False
 
 
+def trajectory_rows(msg: TrajectoryMsg) -> dict[str, list[tuple[float, float, float, float]]]:
+    """The well-formed (t, x, y, theta) rows of a batch per robot; malformed rows dropped
+    (``rows`` is only checked to be an object on receipt)."""
+    out = {}
+    for r, batch in msg.rows.items():
+        if not isinstance(batch, list):
+            continue
+        out[r] = [tuple(float(v) for v in row) for row in batch
+                  if isinstance(row, list) and len(row) == 4 and all(
+                      isinstance(v, int | float) and not isinstance(v, bool) for v in row)]
+    return out
+
+
 @dataclass
 class AckMsg(Message):
     """The coordinator has acted on the trajectory batch of tick ``tick``."""

@@ -137,13 +137,9 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 pending_ticks.append(msg.tick)
                 last_tick[0] = max(last_tick[0], msg.tick)
                 batches.notify()
-                for r, batch in msg.rows.items():
-                    if r not in rows or not isinstance(batch, list):
+                for r, good in bus.trajectory_rows(msg).items():
+                    if r not in rows:
                         continue
-                    good = [tuple(float(v) for v in row) for row in batch
-                            if isinstance(row, list) and len(row) == 4 and all(
-                                isinstance(v, int | float) and not isinstance(v, bool)
-                                for v in row)]
                     rows[r].extend(good)
                     if good:
                         last_t[r] = good[-1][0]

@@ -33,15 +33,8 @@ METRICS_EVERY_S = 2.0  # time-series points per sim second: enough for runs of m
 
 def rows_of(msg: bus.TrajectoryMsg, robots: list[str]) -> dict[str, np.ndarray]:
     """The well-formed (t, x, y, theta) rows of a trajectory batch, per known robot."""
-    out = {}
-    for r, batch in msg.rows.items():
-        if r not in robots or not isinstance(batch, list):
-            continue
-        good = [row for row in batch if isinstance(row, list) and len(row) == 4 and all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in row)]
-        if good:
-            out[r] = np.array(good, dtype=float)
-    return out
+    return {r: np.array(good, dtype=float) for r, good in bus.trajectory_rows(msg).items()
+            if r in robots and good}
 
 
 def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Event,

@@ -55,16 +55,20 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         # (see fleet.bus): what the brain knows at a tick never depends on timing.
         pending: list[bus.IntentMsg | bus.CoverageDeltaMsg] = []
 
+        def apply(msg: bus.IntentMsg | bus.CoverageDeltaMsg) -> None:
+            if isinstance(msg, bus.CoverageDeltaMsg):
+                brain.merge_coverage(msg.cells)
+            else:
+                brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
+                           ranks.get(msg.robot, -1), msg.x, msg.y)
+
         def apply_pending(tick: int) -> None:
             keep = []
             for msg in pending:
                 if msg.tick >= tick:
                     keep.append(msg)
-                elif isinstance(msg, bus.CoverageDeltaMsg):
-                    brain.merge_coverage(msg.cells)
-                elif msg.robot not in lost:
-                    brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
-                               ranks.get(msg.robot, -1), msg.x, msg.y)
+                elif isinstance(msg, bus.CoverageDeltaMsg) or msg.robot not in lost:
+                    apply(msg)
             pending[:] = keep
 
         def on_state(sample) -> None:
@@ -131,13 +135,9 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             except bus.MessageError:
                 return
             with lock:
-                for msg in [m for m in pending if m.robot == other]:
+                for msg in [m for m in pending if m.robot == other]:  # where it was last
                     pending.remove(msg)
-                    if isinstance(msg, bus.IntentMsg):  # where it was last
-                        brain.peer(other, msg.cell, msg.next[0] if msg.next else -1,
-                                   ranks.get(other, -1), msg.x, msg.y)
-                    else:
-                        brain.merge_coverage(msg.cells)
+                    apply(msg)
                 old = brain.peers.get(other)
                 if old is not None:  # its body stays where it stopped: a standing obstacle
                     # between its cell and the one it headed for (rank -1: both blocked)
