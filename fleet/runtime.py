@@ -21,8 +21,9 @@ import numpy as np
 import zenoh
 
 from fleet import bus
+from fleet.completion_book import CompletionBook, completion_book
 from fleet.coverage_book import CoverageBook
-from fleet.fleet_loop import REBALANCE_COOLDOWN_S, completion_points
+from fleet.fleet_loop import REBALANCE_COOLDOWN_S
 from fleet.fleet_scenario import FleetScenario
 from fleet.fleet_world import build_world
 from fleet.maps import load_map
@@ -124,6 +125,13 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 with lock:
                     book.merge(msg.cells)
 
+        visits: list[CompletionBook | None] = [None]  # (6), once every cell is covered
+
+        def publish_visits() -> None:
+            for r in robots:
+                if r in book.alive:
+                    visits_pubs[r].put(bus.VisitsMsg(r, visits[0].points_of(r).tolist()).encode())
+
         final = threading.Event()
         batches = threading.Condition(lock)
         pending_ticks: list[int] = []  # batches to act on and ack, in arrival order
@@ -141,6 +149,8 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                     if r not in rows:
                         continue
                     rows[r].extend(good)
+                    if visits[0] is not None and good:
+                        visits[0].passed(np.array(good)[:, 1:3])
                     if good:
                         last_t[r] = good[-1][0]
                         cell = world.cell_of(good[-1][1], good[-1][2])
@@ -200,18 +210,24 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                     publish_assignments()
             lost.clear()
             alive = [r for r in robots if r in book.alive]
-            idle = any(modes.get(r) is not None and modes[r].mode == "idle" for r in alive)
-            if (idle and completing_t is None and t - last_rebalance >= REBALANCE_COOLDOWN_S
-                    and book.rebalance_if_idle(positions)):
+            idle = [r for r in alive if modes.get(r) is not None and modes[r].mode == "idle"
+                    and modes[r].visits == 0]
+            cooled = t - last_rebalance >= REBALANCE_COOLDOWN_S
+            if idle and cooled and completing_t is None and book.rebalance_if_idle(positions):
                 last_rebalance = t
                 publish_assignments()
+            here = {r: np.array(rows[r][-1][1:3]) for r in alive if rows[r]}
+            if idle and cooled and completing_t is not None and \
+                    visits[0].reshare_if_idle(world, here, idle):
+                last_rebalance = t
+                publish_visits()
+                log.info("t=%.1f completion points re-shared for %s", t, ", ".join(idle))
             if book.complete and completing_t is None:  # (6)
                 completing_t = t
-                plan = completion_points(world, rows, book)
-                for r, points in plan.items():
-                    visits_pubs[r].put(bus.VisitsMsg(r, points.tolist()).encode())
+                visits[0] = completion_book(world, rows, alive)
+                publish_visits()
                 log.info("t=%.1f cells covered; %d completion points", t,
-                         sum(len(p) for p in plan.values()))
+                         len(visits[0].points))
             if completing_t is not None and t > completing_t and all(
                     modes.get(r) is not None and modes[r].visits == 0
                     and modes[r].mode in ("idle", "waiting") for r in alive):

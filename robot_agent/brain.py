@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fleet.completion_book import REACH_M
 from fleet.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
 from robot_agent.binn import BinnParams, local_activity_step
@@ -125,8 +126,13 @@ class AgentBrain:
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
         (x [m], y [m], origin row, origin col), the origin a reachable lattice pixel from
-        which a straight move reaches the point."""
-        self.visits = [np.asarray(p, dtype=float) for p in points]
+        which a straight move reaches the point.  A new list replaces the old one; a
+        point the robot is driving to already is left out."""
+        visits = [np.asarray(p, dtype=float) for p in points]
+        if self.follower is not None and self.target < 0:
+            goal = self.follower.waypoints[-1]
+            visits = [p for p in visits if np.hypot(*(p[:2] - goal)) > REACH_M]
+        self.visits = visits
 
     def _next_visit(self, x: float, y: float) -> np.ndarray | None:
         """A collision-free route [m] to the nearest pending visit point, or None."""

@@ -1,0 +1,148 @@
+"""The coordinator's floor-completion points: which robot visits which, and which are done.
+
+Once every cell is covered, the floor the robots' paths missed is handed out as visit
+points (``robot_agent.completion``).  A static split cannot know what each tour will
+cost (dense points near one robot, scattered ones far from another), so the book is
+re-shared like the cells: when a robot has run out of points while others still hold
+some, the points nobody has reached yet are split again among the robots where they
+stand.  A point is reached when a robot centre passed within ``REACH_M`` of it (the
+controller stops within 2 cm of a waypoint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from decomposition import DecompositionError, decompose
+from fleet.coverage_book import distinct_cells
+from fleet.fleet_world import FleetWorld
+from fleet.footprint import coverage_radius_px
+from fleet.metrics import sweep_into
+from robot_agent.completion import choose_visit_points, completion_candidates
+
+# Floor completion after the sweep costs a stop and two turns per point: hand out only
+# points that sweep at least this share of a cell.
+FLEET_MIN_GAIN_CELLS = 0.1
+REACH_M = 0.03  # a robot centre this close to a point has visited it [m]
+MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
+
+
+@dataclass
+class CompletionBook:
+    """Visit points (x [m], y [m], origin row, origin col [lattice px]) and their owners."""
+
+    robots: list[str]
+    points: np.ndarray
+    owner: np.ndarray  # index into robots per point
+    done: np.ndarray = field(init=False)
+    revision: int = 0
+
+    def __post_init__(self) -> None:
+        self.points = np.asarray(self.points, dtype=float).reshape(-1, 4)
+        self.owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
+        self.done = np.zeros(len(self.points), dtype=bool)  # reached, or given up
+
+    def points_of(self, robot: str) -> np.ndarray:
+        """The points ``robot`` has still to visit, (n, 4)."""
+        return self.points[(self.owner == self.robots.index(robot)) & ~self.done]
+
+    def pending(self, robot: str) -> int:
+        return int(((self.owner == self.robots.index(robot)) & ~self.done).sum())
+
+    def passed(self, xy: np.ndarray) -> None:
+        """Robot centres [m] (n, 2) seen by the simulator: the points they reach are done."""
+        todo = np.nonzero(~self.done)[0]
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if not todo.size or not xy.size:
+            return
+        gap = np.hypot(*(self.points[todo, None, :2] - xy[None, :, :]).transpose(2, 0, 1))
+        self.done[todo[(gap <= REACH_M).any(axis=1)]] = True
+
+    def reshare_if_idle(self, world: FleetWorld, here: dict[str, np.ndarray],
+                        idle: list[str]) -> bool:
+        """Split the points nobody has reached among the robots at ``here`` [m] when
+        robots have run out (``idle``: no points left on their lists) while others still
+        hold some.  An idle robot's own points that nobody reached were given up (no
+        collision-free route, or a peer parked by them): they are not handed out again.
+        Each busy robot keeps the point nearest to it, the one it most likely drives to."""
+        idle = [r for r in idle if r in here]
+        for r in idle:
+            self.done[(self.owner == self.robots.index(r)) & ~self.done] = True
+        busy = [r for r in here if r not in idle and self.pending(r) > 0]
+        if not idle or not busy:
+            return False
+        if sum(self.pending(r) for r in busy) < MIN_RESHARE_POINTS:
+            return False
+        todo = ~self.done
+        keep = np.zeros(len(self.points), dtype=bool)
+        for r in busy:
+            mine = np.nonzero((self.owner == self.robots.index(r)) & todo)[0]
+            gaps = np.hypot(*(self.points[mine, :2] - here[r]).T)
+            keep[mine[int(np.argmin(gaps))]] = True
+        share = np.nonzero(todo & ~keep)[0]
+        owners = share_points(world, self.points[share], here)
+        self.owner[share] = [self.robots.index(o) for o in owners]
+        self.revision += 1
+        return True
+
+
+def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str]
+                    ) -> CompletionBook:
+    """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as visit
+    points shared among the ``alive`` robots where they stand (see ``share_points``)."""
+    fl = world.floor
+    cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
+    swept = np.zeros(fl.occ.shape, dtype=bool)
+    for traj in rows.values():
+        if len(traj) < 2:
+            continue
+        xy = np.array(traj)[:, 1:3]
+        r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
+        sweep_into(swept, np.column_stack([r, c]), cover_px)
+    missed = world.measured_floor & ~swept
+    candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
+                                                fl.clear_radius_px)
+    chosen = choose_visit_points(missed, candidates / fl.scale, cover_px,
+                                 FLEET_MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2)
+    robots = sorted(rows)
+    alive = [r for r in robots if r in alive and rows[r]]
+    points = []
+    for row, col, _, index in chosen:
+        x, y = fl.lattice.pixel_to_world(np.array(row * fl.scale), np.array(col * fl.scale))
+        origin = origins[int(index)]
+        points.append([float(x), float(y), origin[0], origin[1]])
+    points = np.array(points, dtype=float).reshape(-1, 4)
+    if not alive:
+        return CompletionBook(robots, points[:0], np.zeros(0))
+    here = {r: np.array(rows[r][-1][1:3]) for r in alive}
+    owners = share_points(world, points, here)
+    return CompletionBook(robots, points, [robots.index(o) for o in owners])
+
+
+def share_points(world: FleetWorld, points: np.ndarray, here: dict[str, np.ndarray]
+                 ) -> list[str]:
+    """The robot that visits each point (x [m], y [m], ...): a balanced geodesic split of
+    the cells that hold points among the robots where they stand (``decompose`` over the
+    point cells, crossing any cell), so the robots finish their tours together; a point
+    without a cell, or every point when the split fails, goes to the nearest robot."""
+    robots = sorted(here)
+    nearest = [min(robots, key=lambda r: float(np.hypot(*(here[r] - p[:2])))) for p in points]
+    if len(robots) < 2 or len(points) == 0:
+        return nearest
+    grid = world.grid
+    cells = world.cells_of(points[:, :2])
+    with_points = np.unique(cells[cells >= 0])
+    robot_cells = distinct_cells([world.cell_of(*here[r]) for r in robots], world)
+    if len(with_points) < len(robots) or (robot_cells < 0).any():
+        return nearest
+    mask = np.zeros(grid.shape, dtype=bool)
+    mask[grid.blocks[with_points, 0], grid.blocks[with_points, 1]] = True
+    try:
+        result = decompose(mask, grid.blocks[robot_cells], passable=grid.index >= 0)
+    except DecompositionError:
+        return nearest
+    labels = result.lattice[grid.blocks[:, 0], grid.blocks[:, 1]]
+    return [robots[int(labels[c])] if c >= 0 and labels[c] >= 0 else n
+            for c, n in zip(cells.tolist(), nearest, strict=True)]

@@ -1,0 +1,64 @@
+"""The coordinator's floor-completion points: reached points are done, idle robots get
+a share of what others still hold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SMALL_MAP
+
+from fleet.completion_book import REACH_M, CompletionBook
+from fleet.fleet_world import build_world
+from fleet.footprint import RobotSpec
+from fleet.maps import load_map
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world(load_map(SMALL_MAP), RobotSpec(0.15), "center")
+
+
+def anchor_points(world, n: int) -> np.ndarray:
+    xy = world.to_xy(world.grid.anchors)[:n]
+    return np.column_stack([xy, np.zeros((len(xy), 2))])
+
+
+def test_a_point_is_done_once_a_robot_centre_passes_within_reach(world):
+    points = anchor_points(world, 3)
+    book = CompletionBook(["robot_1", "robot_2"], points, [0, 0, 1])
+    near, far = points[0, :2] + [REACH_M * 0.9, 0.0], points[1, :2] + [REACH_M * 1.5, 0.0]
+    book.passed(np.array([near, far]))
+    assert book.done.tolist() == [True, False, False]
+    assert book.pending("robot_1") == 1 and book.pending("robot_2") == 1
+    np.testing.assert_allclose(book.points_of("robot_1"), points[1:2])
+
+
+def test_an_idle_robot_gets_a_share_and_the_busy_one_keeps_its_next_point(world):
+    points = anchor_points(world, 40)
+    book = CompletionBook(["robot_1", "robot_2"], points, np.zeros(40))
+    here = {"robot_1": points[5, :2] + [0.01, 0.0], "robot_2": points[-1, :2]}
+    assert book.reshare_if_idle(world, here, ["robot_2"])
+    assert book.revision == 1
+    assert 10 <= book.pending("robot_2") <= 30, book.pending("robot_2")
+    assert book.pending("robot_1") + book.pending("robot_2") == 40
+    assert book.owner[5] == 0  # the point robot_1 stands by stays with it
+
+
+def test_no_reshare_for_the_last_few_points(world):
+    points = anchor_points(world, 2)
+    book = CompletionBook(["robot_1", "robot_2"], points, [0, 0])
+    here = {"robot_1": points[0, :2], "robot_2": points[1, :2] + [1.0, 0.0]}
+    assert not book.reshare_if_idle(world, here, ["robot_2"])
+    assert book.revision == 0
+
+
+def test_an_idle_robots_unreached_points_are_given_up(world):
+    points = anchor_points(world, 10)
+    book = CompletionBook(["robot_1", "robot_2"], points, [0] * 4 + [1] * 6)
+    here = {"robot_1": points[0, :2], "robot_2": points[9, :2]}
+    assert book.reshare_if_idle(world, here, ["robot_1"])
+    assert book.done[:4].all() and not book.done[4:].any()
+    assert book.pending("robot_1") + book.pending("robot_2") == 6
+    assert book.pending("robot_1") >= 2
+    assert not book.reshare_if_idle(world, here, ["robot_1", "robot_2"])  # all given up
+    assert book.done.all()
