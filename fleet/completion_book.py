@@ -60,6 +60,17 @@ class CompletionBook:
         gap = np.hypot(*(self.points[todo, None, :2] - xy[None, :, :]).transpose(2, 0, 1))
         self.done[todo[(gap <= REACH_M).any(axis=1)]] = True
 
+    def robot_lost(self, robot: str, world: FleetWorld, here: dict[str, np.ndarray]) -> bool:
+        """A lost robot's points go to the robots at ``here`` [m]; True if it had any."""
+        mine = np.nonzero((self.owner == self.robots.index(robot)) & ~self.done)[0]
+        here = {r: xy for r, xy in here.items() if r != robot}
+        if not mine.size or not here:
+            return False
+        owners = share_points(world, self.points[mine], here)
+        self.owner[mine] = [self.robots.index(o) for o in owners]
+        self.revision += 1
+        return True
+
     def reshare_if_idle(self, world: FleetWorld, here: dict[str, np.ndarray],
                         idle: list[str]) -> bool:
         """Split the points nobody has reached among the robots at ``here`` [m] when

@@ -18,6 +18,8 @@ from scipy.sparse.csgraph import connected_components
 from decomposition import decompose
 from fleet.fleet_world import FleetWorld
 
+BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and this [m]
+
 
 @dataclass
 class CoverageBook:
@@ -36,6 +38,7 @@ class CoverageBook:
         self.blocked = np.zeros(self.world.n_cells, dtype=bool)  # under a lost robot
         self.owner = np.full(self.world.n_cells, -1, dtype=np.int64)
         self.alive = set(self.robots)
+        self.anchors_xy = self.world.to_xy(self.world.grid.anchors)
 
     # -- coverage -------------------------------------------------------------------
     def merge(self, cells: list[int] | np.ndarray) -> list[int]:
@@ -93,12 +96,14 @@ class CoverageBook:
             self.owner[labels == i] = self.robots.index(robot)
 
     def robot_lost(self, robot: str, positions: dict[str, int],
-                   body_cells: int | list[int] = -1) -> None:
+                   body_cells: int | list[int] = -1,
+                   body_xy: tuple[float, float] | None = None) -> None:
         """Hand a lost robot's work to the survivors: re-partition what remains.
 
         The cells its body may stand on (``body_cells``: where it was and where it was
         heading) and their edge neighbours, whose anchors are closer than two radii,
-        cannot be covered any more.
+        cannot be covered any more; nor can, when the body's position ``body_xy`` [m]
+        is known, every cell whose anchor lies within two radii and a guard of it.
         """
         if robot in self.alive:
             self.alive.discard(robot)
@@ -108,6 +113,10 @@ class CoverageBook:
                     continue
                 zone = [cell] + [int(m) for m in self.world.grid.neighbours[cell, ::2] if m >= 0]
                 self.blocked[zone] = ~self.covered[zone]
+            if body_xy is not None:
+                reach = 2 * self.world.floor.robot.radius_m + BODY_GUARD_M
+                gap = np.hypot(*(self.anchors_xy - np.asarray(body_xy, dtype=float)).T)
+                self.blocked |= (gap < reach) & ~self.covered
             self.blocked |= self.cut_off(positions) & ~self.covered
             self.partition(positions)
 

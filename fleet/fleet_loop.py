@@ -114,10 +114,14 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
         states = sim.step(commands)
         for r in robots:
             if not states[r].alive and r in book.alive:
-                book.robot_lost(r, positions(), world.cell_of(states[r].x, states[r].y))
+                book.robot_lost(r, positions(), world.cell_of(states[r].x, states[r].y),
+                                (states[r].x, states[r].y))
                 hand_out()
                 repartitions += 1
                 events.append(f"t={sim.t:.1f} {r} lost; its cells handed to the others")
+                if visits is not None and visits.robot_lost(r, world, {
+                        o: np.array([states[o].x, states[o].y]) for o in sorted(book.alive)}):
+                    hand_out_visits()
         idle = [r for r, b in brains.items()
                 if r in book.alive and b.mode == "idle" and not b.visits]
         if visits is not None:

@@ -205,9 +205,13 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                     body = [positions.get(r, -1)]
                     if r in modes:
                         body += [modes[r].cell, *modes[r].next]
-                    book.robot_lost(r, {k: v for k, v in positions.items() if k != r}, body)
+                    book.robot_lost(r, {k: v for k, v in positions.items() if k != r}, body,
+                                    tuple(rows[r][-1][1:3]) if rows[r] else None)
                     log.info("t=%.1f %s lost: its cells go to the others", t, r)
                     publish_assignments()
+                    here = {o: np.array(rows[o][-1][1:3]) for o in book.alive if rows[o]}
+                    if visits[0] is not None and visits[0].robot_lost(r, world, here):
+                        publish_visits()
             lost.clear()
             alive = [r for r in robots if r in book.alive]
             idle = [r for r in alive if modes.get(r) is not None and modes[r].mode == "idle"

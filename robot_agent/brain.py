@@ -207,7 +207,9 @@ class AgentBrain:
     def targets(self) -> np.ndarray:
         return self.mine & ~self.known_covered
 
-    def blocked_cells(self) -> set[int]:
+    def blocked_cells(self, avoided: bool = True) -> set[int]:
+        """Cells this robot may not move into now: peers' cells, the cells that peers with
+        priority head for, their edge neighbours and (``avoided``) cells it gave up on."""
         blocked: set[int] = set()
         for p in self.peers.values():
             zone = [p.cell] + ([p.heading_to] if p.rank < self.rank else [])
@@ -216,7 +218,8 @@ class AgentBrain:
                     blocked.add(c)
                     # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.
                     blocked.update(int(m) for m in self.world.grid.neighbours[c, ::2] if m >= 0)
-        blocked.update(self.avoid)
+        if avoided:
+            blocked.update(self.avoid)
         blocked.discard(self.state.cell)
         return blocked
 
@@ -258,9 +261,21 @@ class AgentBrain:
         self.no_progress = 0
         self.last_distance = np.inf
 
+    def _retreat(self) -> None:
+        self.route = []
+        self.target = self.state.cell
+        self.follower = WaypointFollower(self.world.anchor_xy(self.state.cell)[None, :],
+                                         self.controller)
+        self.no_progress = 0
+        self.last_distance = np.inf
+
     def _arrive(self) -> list[int]:
         """The robot stands on ``target``'s anchor: cover it and update the memory."""
         grid = self.world.grid
+        if self.target == self.state.cell:  # back from a move given up (see _retreat)
+            self.target = -1
+            self.follower = None
+            return []
         d = grid.blocks[self.target] - grid.blocks[self.state.cell]
         k = int(np.rint(np.arctan2(-d[0], d[1]) / (np.pi / 4))) % 8
         lane, shift = self.state.lane_dir, self.state.shift_dir
@@ -307,6 +322,11 @@ class AgentBrain:
                 self.mode = "lost"
                 return (0.0, 0.0), newly
             newly += self._cover(self.state.cell)
+        if self.target >= 0 and self.target != self.state.cell and \
+                self.target in self.blocked_cells(avoided=False):
+            # A peer with priority started towards the same place in the same tick (it
+            # could not see this move yet): give way, back to the cell we came from.
+            self._retreat()
         if self.follower is not None:
             command = self.follower.command(x, y, theta, v, omega)
             if not self.follower.done and command[0] > 0 and self._peer_ahead(x, y, theta):

@@ -62,3 +62,14 @@ def test_an_idle_robots_unreached_points_are_given_up(world):
     assert book.pending("robot_1") >= 2
     assert not book.reshare_if_idle(world, here, ["robot_1", "robot_2"])  # all given up
     assert book.done.all()
+
+
+def test_a_lost_robots_points_go_to_the_others(world):
+    points = anchor_points(world, 12)
+    book = CompletionBook(["robot_1", "robot_2", "robot_3"], points, [0] * 4 + [1] * 8)
+    book.done[4] = True  # one of robot_2's points was reached before it was lost
+    here = {"robot_1": points[0, :2], "robot_3": points[11, :2]}
+    assert book.robot_lost("robot_2", world, here)
+    assert book.pending("robot_2") == 0
+    assert book.pending("robot_1") + book.pending("robot_3") == 11
+    assert not book.robot_lost("robot_2", world, here)  # nothing left to hand over
