@@ -5,10 +5,11 @@
 Each run is a real `fleet up` (coordinator, simulator and one agent process per robot
 on loopback, lockstep), headless and without a recording.  Robots start spread over
 the floor from its centre (the 1-robot run starts at the centre), so every run of a map
-shares the start area.  Prints one markdown row per run: completed, recomputed floor
-coverage (the run record's), makespan [sim s], makespan over the 1-robot makespan,
-wall time and sim/wall, and the collision count from the run record.  Progress goes
-to stderr.
+shares the start area.  Prints one markdown row per run: completed, the run record's
+floor coverage, makespan [sim s], makespan over the 1-robot makespan, wall time and
+sim/wall, and what benchmarks/check_run.py recomputes from the record and the map
+alone: floor coverage, trajectory points overlapping walls, closest robot centres [m].
+Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from check_run import check_run
 
 
 def run_fleet(map_path: Path, robots: int, out: Path) -> tuple[int, float, dict]:
@@ -40,8 +43,8 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(k) for k in args.robots.split(",")]
     print("| map | robots | exit | completed | floor coverage % | makespan s | vs 1 robot "
-          "| wall s | sim / wall |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| wall s | sim / wall | recomputed coverage % | wall overlaps | closest centres m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for map_path in args.maps:
             base = None
@@ -52,10 +55,16 @@ def main() -> None:
                 makespan = float(m.get("makespan_s", float("nan")))
                 if k == 1:
                     base = makespan
-                ratio = f"{makespan / base:.2f}" if base else "-"
+                ratio = f"{makespan / base:.3f}" if base else "-"
+                run = Path(tmp) / f"{map_path.stem}-{k}"
+                check = check_run(run) if (run / "trajectories.csv").exists() else {}
+                gap = check.get("min_centre_gap_m", float("nan"))
                 print(f"| {map_path.stem} | {k} | {code} | {data.get('completed')} | "
                       f"{m.get('coverage_pct', float('nan')):.1f} | {makespan:.0f} | {ratio} | "
-                      f"{wall:.0f} | {makespan / wall:.1f} |", flush=True)
+                      f"{wall:.0f} | {makespan / wall:.1f} | "
+                      f"{check.get('coverage_pct', float('nan')):.1f} | "
+                      f"{check.get('wall_overlaps', '-')} | "
+                      f"{'-' if k == 1 else f'{gap:.4f}'} |", flush=True)
                 print(f"  done in {wall:.0f} s", file=sys.stderr, flush=True)
 
 

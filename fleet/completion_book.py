@@ -94,6 +94,8 @@ class CompletionBook:
             keep[mine[int(np.argmin(gaps))]] = True
         share = np.nonzero(todo & ~keep)[0]
         owners = share_points(world, self.points[share], here)
+        if not set(owners) & set(idle):
+            return False  # the split leaves the idle robots out: nothing would change
         self.owner[share] = [self.robots.index(o) for o in owners]
         self.revision += 1
         return True

@@ -80,6 +80,7 @@ class AgentBrain:
         self.last_distance = np.inf
         self.avoid: dict[int, int] = {}  # cell -> ticks left
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
+        self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.pending_resume: tuple[int, int] | None = None
         self.bumps = 0
@@ -126,12 +127,14 @@ class AgentBrain:
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
         (x [m], y [m], origin row, origin col), the origin a reachable lattice pixel from
-        which a straight move reaches the point.  A new list replaces the old one; a
-        point the robot is driving to already is left out."""
+        which a straight move reaches the point.  A new list replaces the old one; the
+        point the robot is driving to and the points it has set out for before (reached,
+        or given up: no route, stuck on the way) are left out, so a re-shared list cannot
+        send it round the same failure again."""
         visits = [np.asarray(p, dtype=float) for p in points]
-        if self.follower is not None and self.target < 0:
-            goal = self.follower.waypoints[-1]
-            visits = [p for p in visits if np.hypot(*(p[:2] - goal)) > REACH_M]
+        if self.tried:
+            tried = np.array(self.tried)
+            visits = [p for p in visits if np.hypot(*(tried - p[:2]).T).min() > REACH_M]
         self.visits = visits
 
     def _next_visit(self, x: float, y: float) -> np.ndarray | None:
@@ -146,6 +149,7 @@ class AgentBrain:
             if not free:
                 return None  # every pending point is near a peer: wait
             goal = self.visits.pop(free[0])
+            self.tried.append(goal[:2].copy())
             a_r, a_c = fl.lattice.world_to_pixel(np.array(x), np.array(y))
             b_r, b_c = fl.lattice.world_to_pixel(np.array(goal[0]), np.array(goal[1]))
             a = np.array([float(a_r), float(a_c)])
@@ -368,7 +372,7 @@ class AgentBrain:
                 return self.follower.command(x, y, theta, v, omega), newly
             self.waited += 1
             if self.waited > self.patience_ticks:  # a peer parks by the last points
-                self.visits.pop(0)
+                self.tried.append(self.visits.pop(0)[:2].copy())
                 self.waited = 0
         if not self.route and not self.targets().any() and not self.visits:
             self.route = self._parking_route()
