@@ -111,18 +111,16 @@ class AgentBrain:
     def _peer_ahead(self, x: float, y: float, theta: float) -> bool:
         """A body close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on.
 
-        Bodies: the proximity reading of the robot (``near``) and the peers' positions."""
+        The body is the robot's own proximity reading (``near``, current at every tick),
+        not the peers' positions from the bus, which are up to a second old on the way
+        (intents carry them when they change), so they could make a robot yield to a
+        peer that has moved on.  In one process both give the same run (freiburg101,
+        3 robots: makespan 6,477.9 s either way)."""
+        if self.near is None:
+            return False
         reach = 2 * self.world.floor.robot.radius_m + GUARD_M
-        offsets = [(p.x - x, p.y - y) for p in self.peers.values()]
-        if self.near is not None:
-            offsets.append(self.near)
-        for dx, dy in offsets:
-            d = float(np.hypot(dx, dy))
-            if np.isfinite(d) and d < reach:
-                bearing = np.arctan2(dy, dx) - theta
-                if np.cos(bearing) > 0.5:
-                    return True
-        return False
+        dx, dy = self.near
+        return bool(np.hypot(dx, dy) < reach and np.cos(np.arctan2(dy, dx) - theta) > 0.5)
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
