@@ -179,8 +179,19 @@ class AgentBrain:
             if not polyline_is_clear(fl.blocked_padded, rest, fl.clear_radius_px):
                 continue
             self.pending_resume = origin
-            return self.world.to_xy(np.concatenate([lead, rest]))
+            return self.world.to_xy(self._skip_ahead(a, np.concatenate([lead, rest])))
         return None
+
+    def _skip_ahead(self, here_px: np.ndarray, route_px: np.ndarray) -> np.ndarray:
+        """The route from its farthest vertex that a checked straight move from where
+        the robot stands (``here_px``) reaches: no trip back to a visit point's origin
+        when the way on is clear from the point itself (a stop and two turns saved)."""
+        fl = self.world.floor
+        for k in range(len(route_px) - 1, 0, -1):
+            if segment_is_clear(fl.blocked_padded, here_px[0], here_px[1], route_px[k, 0],
+                                route_px[k, 1], fl.clear_radius_px):
+                return route_px[k:]
+        return route_px
 
     def _way_out(self, here_px: np.ndarray, search_px: int = 8) -> tuple[int, int] | None:
         """The nearest reachable lattice pixel the robot can drive to straight from where
