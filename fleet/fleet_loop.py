@@ -95,9 +95,9 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
             for other, ob in brains.items():
                 so = states[other]
                 if other in book.alive:
-                    brain.peer(other, ob.state.cell, ob.heading_to, ob.rank, so.x, so.y)
+                    brain.peer(other, ob.state.cell, ob.heading_to, ob.rank)
                 else:  # a lost robot's body: a standing obstacle
-                    brain.peer(other, world.cell_of(so.x, so.y), -1, ob.rank, so.x, so.y)
+                    brain.peer(other, world.cell_of(so.x, so.y), -1, ob.rank)
         if book.complete and completion and visits is None:
             visits = completion_book(world, rows, sorted(book.alive))
             hand_out_visits()
@@ -125,8 +125,8 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
         idle = [r for r, b in brains.items()
                 if r in book.alive and b.mode == "idle" and not b.visits]
         if visits is not None:
-            visits.passed(np.array([(states[r].x, states[r].y) for r in sorted(book.alive)]))
             here = {r: np.array([states[r].x, states[r].y]) for r in sorted(book.alive)}
+            visits.passed(np.array(list(here.values())))
             if idle and sim.t - last_rebalance >= REBALANCE_COOLDOWN_S and \
                     visits.reshare_if_idle(world, here, idle):
                 hand_out_visits()

@@ -60,7 +60,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 brain.merge_coverage(msg.cells)
             else:
                 brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
-                           ranks.get(msg.robot, -1), msg.x, msg.y)
+                           ranks.get(msg.robot, -1))
 
         def apply_pending(tick: int) -> None:
             keep = []
@@ -141,7 +141,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 old = brain.peers.get(other)
                 if old is not None:  # its body stays where it stopped: a standing obstacle
                     # between its cell and the one it headed for (rank -1: both blocked)
-                    brain.peer(other, old.cell, old.heading_to, -1, old.x, old.y)
+                    brain.peer(other, old.cell, old.heading_to, -1)
                     lost.add(other)
 
         def on_visits(sample) -> None:

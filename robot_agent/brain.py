@@ -44,8 +44,6 @@ class PeerView:
     cell: int
     heading_to: int
     rank: int
-    x: float = np.nan
-    y: float = np.nan
 
 
 @dataclass
@@ -101,12 +99,11 @@ class AgentBrain:
         ids = np.asarray(cells, dtype=np.int64)
         self.known_covered[ids[(ids >= 0) & (ids < len(self.known_covered))]] = True
 
-    def peer(self, robot: str, cell: int, heading_to: int, rank: int,
-             x: float = np.nan, y: float = np.nan) -> None:
-        """What this robot knows of a peer: its cell, the cell it heads for, its rank
-        (lower goes first) and, if known, its position [m]."""
+    def peer(self, robot: str, cell: int, heading_to: int, rank: int) -> None:
+        """What this robot knows of a peer: its cell, the cell it heads for and its rank
+        (lower goes first)."""
         if robot != self.robot:
-            self.peers[robot] = PeerView(cell, heading_to, rank, x, y)
+            self.peers[robot] = PeerView(cell, heading_to, rank)
 
     def _peer_ahead(self, x: float, y: float, theta: float) -> bool:
         """A body close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on.

@@ -39,7 +39,7 @@ def test_a_move_a_peer_with_priority_claims_goes_back_to_its_cell(world):
     target = brain.target
     assert target >= 0 and target != start
     # robot_1 (priority) heads for the same cell, standing two cells beyond it.
-    brain.peer("robot_1", -1, target, 0, np.nan, np.nan)
+    brain.peer("robot_1", -1, target, 0)
     command, _ = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions)
     assert brain.target == start and brain.heading_to == start  # peers see it give way
     for _ in range(400):  # back at the anchor it plans anew, away from the claimed cell
