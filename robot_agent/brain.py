@@ -105,7 +105,7 @@ class AgentBrain:
         if robot != self.robot:
             self.peers[robot] = PeerView(cell, heading_to, rank)
 
-    def _peer_ahead(self, x: float, y: float, theta: float) -> bool:
+    def _peer_ahead(self, theta: float) -> bool:
         """A body close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on.
 
         The body is the robot's own proximity reading (``near``, current at every tick),
@@ -264,20 +264,19 @@ class AgentBrain:
         return [int(c) for c in _escape(*grid.graph_csr(), blocks_work, mask,
                                         np.int64(self.state.cell))]
 
-    def _start_move(self, cell: int) -> None:
-        self.target = cell
-        points = self.world.route_xy([self.state.cell, cell], straighten=False)
+    def _follow(self, points: np.ndarray, target: int) -> None:
+        """Drive through ``points`` [m] towards ``target`` (a cell, or -1 for a visit)."""
+        self.target = target
         self.follower = WaypointFollower(points, self.controller)
         self.no_progress = 0
         self.last_distance = np.inf
 
+    def _start_move(self, cell: int) -> None:
+        self._follow(self.world.route_xy([self.state.cell, cell], straighten=False), cell)
+
     def _retreat(self) -> None:
         self.route = []
-        self.target = self.state.cell
-        self.follower = WaypointFollower(self.world.anchor_xy(self.state.cell)[None, :],
-                                         self.controller)
-        self.no_progress = 0
-        self.last_distance = np.inf
+        self._follow(self.world.anchor_xy(self.state.cell)[None, :], self.state.cell)
 
     def _arrive(self) -> list[int]:
         """The robot stands on ``target``'s anchor: cover it and update the memory."""
@@ -339,7 +338,7 @@ class AgentBrain:
             self._retreat()
         if self.follower is not None:
             command = self.follower.command(x, y, theta, v, omega)
-            if not self.follower.done and command[0] > 0 and self._peer_ahead(x, y, theta):
+            if not self.follower.done and command[0] > 0 and self._peer_ahead(theta):
                 self.mode = "yielding"
                 self.no_progress += 1
                 if self.no_progress > self.stuck_ticks:
@@ -370,10 +369,7 @@ class AgentBrain:
         if not self.route and not self.targets().any() and self.visits:
             points = self._next_visit(x, y)
             if points is not None:
-                self.target = -1
-                self.follower = WaypointFollower(points, self.controller)
-                self.no_progress = 0
-                self.last_distance = np.inf
+                self._follow(points, -1)
                 self.mode = "completing"
                 return self.follower.command(x, y, theta, v, omega), newly
             self.waited += 1
