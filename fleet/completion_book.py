@@ -1,7 +1,7 @@
 """The coordinator's floor-completion points: which robot visits which, and which are done.
 
 Once every cell is covered, the floor the robots' paths missed is handed out as visit
-points (``robot_agent.completion``).  A static split cannot know what each tour will
+points (``fleet.completion``).  A static split cannot know what each tour will
 cost (dense points near one robot, scattered ones far from another), so the book is
 re-shared like the cells: when a robot has run out of points while others still hold
 some, the points nobody has reached yet are split again among the robots where they
@@ -20,7 +20,7 @@ from fleet.coverage_book import distinct_cells
 from fleet.fleet_world import FleetWorld
 from fleet.footprint import coverage_radius_px
 from fleet.metrics import sweep_into
-from robot_agent.completion import choose_visit_points, completion_candidates
+from fleet.completion import choose_visit_points, completion_candidates
 
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
 # points that sweep at least this share of a cell.

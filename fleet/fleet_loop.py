@@ -44,7 +44,7 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
     """Cover the world's floor with the simulator's robots; stop when done or at max_sim_s.
 
     With ``completion``, once every cell is covered the floor the paths missed is handed
-    out as visit points (``robot_agent.completion``), and the run ends when they are done.
+    out as visit points (``fleet.completion``), and the run ends when they are done.
     """
     t0 = time.perf_counter()
     robots = sorted(starts)

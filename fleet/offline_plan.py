@@ -21,7 +21,7 @@ from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
-from robot_agent.completion import complete_floor, completion_candidates
+from fleet.completion import complete_floor, completion_candidates
 from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
 # Completion adds a visit point only where it sweeps at least this share of a cell, and

@@ -17,7 +17,7 @@ from fleet.maps import FREE, OCCUPIED, OccupancyMap
 from fleet.scenario import ScenarioError, sim_config_from_dict
 from fleet.sim_clock import SimClock, parse_speed
 from fleet.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
-from robot_agent.controller import ControllerParams, WaypointFollower
+from fleet.controller import ControllerParams, WaypointFollower
 
 FAST = DriveLimits(max_speed_mps=1.0, max_turn_rate_rps=3.0, max_accel_mps2=100.0,
                    max_angular_accel_rps2=100.0)
