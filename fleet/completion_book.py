@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decomposition import DecompositionError, decompose
+from fleet.completion import choose_visit_points, completion_candidates
 from fleet.coverage_book import distinct_cells
 from fleet.fleet_world import FleetWorld
 from fleet.footprint import coverage_radius_px
 from fleet.metrics import sweep_into
-from fleet.completion import choose_visit_points, completion_candidates
 
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
 # points that sweep at least this share of a cell.

@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fleet.completion import complete_floor, completion_candidates
 from fleet.coverage_grid import CoverageGrid
 from fleet.floor import Floor, coverage_grid
 from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.metrics import coverage_metrics, overlap_pct
 from fleet.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
-from fleet.completion import complete_floor, completion_candidates
 from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
 # Completion adds a visit point only where it sweeps at least this share of a cell, and

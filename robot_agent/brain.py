@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.completion_book import REACH_M
+from fleet.controller import ControllerParams, WaypointFollower
 from fleet.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
 from robot_agent.binn import BinnParams, local_activity_step
-from fleet.controller import ControllerParams, WaypointFollower
 from robot_agent.planner import (
     PlannerState,
     ZigzagWeights,
