@@ -1,43 +1,59 @@
-"""The fleet bus: every key expression and message codec in one place.
+"""The fleet bus: every key expression and message type in one place.
 
 Keys (``<f>`` is the fleet name):
 
-    fleet/<f>/robot/<id>/state     pose, velocity, tick, sim time    (sim -> agent)
-    fleet/<f>/sim/trajectory       states of the last ticks, batched  (sim -> coordinator)
-    fleet/<f>/sim/ack              coordinator done with a batch      (coordinator -> sim)
+    fleet/<f>/robot/<id>/route     route to follow, or a hold         (agent -> base)
+    fleet/<f>/robot/<id>/event     done / blocked / stuck / bumped /  (base -> agent)
+                                   wake / news, with pose and tick
+    fleet/<f>/robot/<id>/state     pose, velocity, about 1 Hz         (base -> all)
+    fleet/<f>/robot/<id>/intent    cell, next cell, mode, newly       (agent -> peers,
+                                   covered cells                        coordinator)
+    fleet/<f>/sim/trajectory       rows of the last ticks, batched    (sim -> coordinator)
+    fleet/<f>/sim/ack              the coordinator's actions on a     (coordinator -> sim,
+                                   batch (regions, points, losses)      agents)
     fleet/<f>/sim/history          all rows so far, queryable         (coordinator -> viewer)
-    fleet/<f>/robot/<id>/cmd       velocity command for a tick        (agent -> sim)
-    fleet/<f>/robot/<id>/intent    cells the agent is heading for     (agent -> peers)
-    fleet/<f>/coverage/delta       newly covered cells                (agents -> coordinator)
     fleet/<f>/coverage/map         all covered cells, queryable       (coordinator -> all)
-    fleet/<f>/assign/<id>          region assignment, queryable       (coordinator -> agent)
-    fleet/<f>/progress             coverage %, sim time, robot states (coordinator -> all)
-    fleet/<f>/visits/<id>          floor-completion points            (coordinator -> agent)
+    fleet/<f>/assign/<id>          region assignment, queryable       (coordinator -> all)
+    fleet/<f>/progress             coverage %, sim time, robot modes  (coordinator -> all)
     fleet/<f>/done                 the run is over                    (coordinator -> all)
     fleet/<f>/alive/<role>[/<id>]  liveliness tokens (coordinator's "ready" last)
 
-Lockstep (``--speed max``): the simulator publishes the states of tick k once every
-live agent has answered tick k-1, and every TRAJECTORY_BATCH_TICKS ticks it waits for
-the coordinator's ack of the batch it just sent, so the coordinator's decisions
-(assignments, completion points, the end) take effect at a fixed tick.  Agents tag
-intents and coverage deltas with their tick and apply a peer's message of tick j at
-tick j + 1: with per-link FIFO delivery through the router, what an agent knows at a
-tick never depends on timing, and a run is reproducible from its seed.
+The robot interface (route, event, state) is described for driver writers in
+``docs/robot-interface.md``.
 
-Messages are JSON objects with ``"schema": SCHEMA_VERSION`` and ``"type"``; ``decode``
-validates the type and every field and raises ``MessageError`` with one line saying
+Event-driven lockstep (``--speed max``, see ``fleet.lockstep``): the simulator runs
+the robot bases itself and stops only at a tick where a base has an event; it asks the
+agents concerned one at a time in robot order and waits for each answer.  Every event
+carries ``seen`` (how many answers the simulator has had from each robot so far) and
+``acked`` (the last batch whose ack it applied): before deciding, an agent waits until
+it holds every peer intent and ack up to those, and applies nothing newer, so what an
+agent knows at an event never depends on timing.  The coordinator does the same with
+the ``seen`` of each trajectory batch.  A run is thus reproducible from its seed.
+
+Messages are msgspec structs, JSON on the wire, tagged by ``"type"`` and carrying
+``"schema": SCHEMA_VERSION``; ``decode`` checks every field (types, ranges, finite
+numbers; unknown fields are refused) and raises ``MessageError`` with one line saying
 what is wrong, so a process can log and drop a bad message and carry on.
 """
 
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any, ClassVar
+from typing import Annotated, Literal
 
-SCHEMA_VERSION = 1
-NO_BODY = 1e9  # near_dx/near_dy when no other body is in proximity range
+import msgspec
+
+from fleet.robot_base import EventKind
+
+SCHEMA_VERSION = 2
+
+Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]  # NaN and inf are refused
+Cell = Annotated[int, msgspec.Meta(ge=0)]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+XY = tuple[Finite, Finite]
+Row = tuple[Finite, Finite, Finite, Finite]  # t [s], x [m], y [m], theta [rad]
+VisitPoint = tuple[Finite, Finite, Finite, Finite]  # x [m], y [m], origin row, origin col
 
 
 class MessageError(ValueError):
@@ -48,24 +64,13 @@ def key(fleet: str, *parts: str) -> str:
     return "/".join(("fleet", fleet, *parts))
 
 
-def state_key(fleet: str, robot: str) -> str:
-    return key(fleet, "robot", robot, "state")
-
-
-def cmd_key(fleet: str, robot: str) -> str:
-    return key(fleet, "robot", robot, "cmd")
-
-
-def intent_key(fleet: str, robot: str) -> str:
-    return key(fleet, "robot", robot, "intent")
+def robot_key(fleet: str, robot: str, kind: str) -> str:
+    """``fleet/<f>/robot/<id>/<kind>``: route, event, state or intent."""
+    return key(fleet, "robot", robot, kind)
 
 
 def assign_key(fleet: str, robot: str) -> str:
     return key(fleet, "assign", robot)
-
-
-def visits_key(fleet: str, robot: str) -> str:
-    return key(fleet, "visits", robot)
 
 
 def alive_key(fleet: str, role: str, robot: str | None = None) -> str:
@@ -75,230 +80,173 @@ def alive_key(fleet: str, role: str, robot: str | None = None) -> str:
 def robot_of(key_expr: str) -> str:
     """The robot id in ``fleet/<f>/robot/<id>/...`` or ``fleet/<f>/alive/agent/<id>``."""
     parts = str(key_expr).split("/")
-    if len(parts) >= 4 and parts[2] in ("robot", "assign", "visits"):
+    if len(parts) >= 4 and parts[2] in ("robot", "assign"):
         return parts[3]
     if len(parts) >= 5 and parts[2] == "alive":
         return parts[4]
     raise MessageError(f"no robot id in key {key_expr!r}")
 
 
-def _check(value: Any, kind: Any, name: str) -> Any:
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or \
-                not math.isfinite(value):
-            raise MessageError(f"field {name!r} must be a finite number, got {value!r}")
-        return float(value)
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise MessageError(f"field {name!r} must be an integer, got {value!r}")
-        return value
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise MessageError(f"field {name!r} must be true or false, got {value!r}")
-        return value
-    if kind is str:
-        if not isinstance(value, str):
-            raise MessageError(f"field {name!r} must be a string, got {value!r}")
-        return value
-    if kind == "cells":
-        if not isinstance(value, list) or not all(
-                isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
-            raise MessageError(f"field {name!r} must be a list of cell ids >= 0")
-        return value
-    if kind == "points":
-        if not isinstance(value, list) or not all(
-                isinstance(p, list) and len(p) == 4 and all(
-                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                    for v in p) for p in value):
-            raise MessageError(f"field {name!r} must be a list of [x, y, row, col] numbers")
-        return [[float(v) for v in p] for p in value]
-    if kind == "robots":
-        if not isinstance(value, dict):
-            raise MessageError(f"field {name!r} must be an object")
-        return value
-    raise AssertionError(kind)
+class Message(msgspec.Struct, tag_field="type", forbid_unknown_fields=True, kw_only=True):
+    """Base of all bus messages."""
 
+    schema: Literal[2] = SCHEMA_VERSION
 
-@dataclass
-class Message:
-    """Base of all bus messages; subclasses list their fields with ``SCHEMA`` kinds."""
-
-    TYPE: ClassVar[str] = ""
-    SCHEMA: ClassVar[dict[str, Any]] = {}
+    @property
+    def TYPE(self) -> str:  # noqa: N802 (the wire tag)
+        return type(self).__struct_config__.tag
 
     def encode(self) -> bytes:
-        return json.dumps({"schema": SCHEMA_VERSION, "type": self.TYPE, **asdict(self)},
-                          separators=(",", ":")).encode()
+        return msgspec.json.encode(self)
 
 
-@dataclass
-class RobotStateMsg(Message):
-    TYPE: ClassVar[str] = "state"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "t": float, "x": float,
-                                        "y": float, "theta": float, "v": float,
-                                        "omega": float, "alive": bool, "collisions": int,
-                                        "near_dx": float, "near_dy": float}
-    robot: str
-    tick: int
-    t: float
-    x: float
-    y: float
-    theta: float
-    v: float = 0.0
-    omega: float = 0.0
+class StateMsg(Message, tag="state"):
+    """A robot base's low-rate state (about 1 Hz): map-frame pose [m, rad], velocity
+    [m/s, rad/s], sim time [s], whether it still works, its contact count."""
+
+    robot: RobotId
+    t: Finite
+    x: Finite
+    y: Finite
+    theta: Finite
+    v: Finite = 0.0
+    omega: Finite = 0.0
     alive: bool = True
-    collisions: int = 0
-    near_dx: float = NO_BODY  # offset [m] to the nearest other body, NO_BODY if none near
-    near_dy: float = NO_BODY
+    collisions: Count = 0
 
 
-@dataclass
-class TrajectoryMsg(Message):
-    """Rows (t, x, y, theta) of every robot since the last batch, up to and including
-    tick ``tick``; ``final`` ends them."""
+class EventMsg(Message, tag="event"):
+    """The base asks its agent for a decision: ``kind`` happened at ``tick`` (sim time
+    ``t`` [s]) to route ``route_id``, the robot standing at (x, y, theta) [m, rad].
+    ``seq`` counts the robot's events from 1; ``seen`` and ``acked`` are the lockstep
+    barrier (see the module docstring)."""
 
-    TYPE: ClassVar[str] = "trajectory"
-    SCHEMA: ClassVar[dict[str, Any]] = {"tick": int, "rows": "robots", "final": bool}
-    tick: int = 0
-    rows: dict = field(default_factory=dict)
-    final: bool = False
-
-
-def trajectory_rows(msg: TrajectoryMsg) -> dict[str, list[tuple[float, float, float, float]]]:
-    """The well-formed (t, x, y, theta) rows of a batch per robot; malformed rows dropped
-    (``rows`` is only checked to be an object on receipt)."""
-    out = {}
-    for r, batch in msg.rows.items():
-        if not isinstance(batch, list):
-            continue
-        out[r] = [tuple(float(v) for v in row) for row in batch
-                  if isinstance(row, list) and len(row) == 4 and all(
-                      isinstance(v, int | float) and not isinstance(v, bool) for v in row)]
-    return out
+    robot: RobotId
+    seq: Count
+    tick: Count
+    t: Finite
+    kind: EventKind
+    x: Finite
+    y: Finite
+    theta: Finite
+    route_id: int = -1
+    seen: dict[RobotId, Count] = {}
+    acked: int = -1
 
 
-@dataclass
-class AckMsg(Message):
-    """The coordinator has acted on the trajectory batch of tick ``tick``."""
+class RouteMsg(Message, tag="route"):
+    """The agent's answer to event ``seq``: follow ``waypoints`` [m] as route
+    ``route_id``; with ``append``, extend the route being followed (no waypoints and
+    ``append``: go on as you are); no waypoints: stand still and send a ``wake`` event
+    after ``wake_ticks`` ticks (0: only on news)."""
 
-    TYPE: ClassVar[str] = "ack"
-    SCHEMA: ClassVar[dict[str, Any]] = {"tick": int}
-    tick: int
-
-
-@dataclass
-class CommandMsg(Message):
-    TYPE: ClassVar[str] = "cmd"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "v": float, "omega": float}
-    robot: str
-    tick: int
-    v: float
-    omega: float
+    robot: RobotId
+    seq: Count
+    route_id: int
+    waypoints: list[XY] = []
+    append: bool = False
+    wake_ticks: Count = 0
 
 
-@dataclass
-class IntentMsg(Message):
-    TYPE: ClassVar[str] = "intent"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "cell": int,
-                                        "next": "cells", "mode": str, "visits": int,
-                                        "x": float, "y": float}
-    robot: str
-    tick: int
+class IntentMsg(Message, tag="intent"):
+    """What an agent decided at event ``seq`` (tick ``tick``): the cell it stands on,
+    the cells it heads for, its mode, its pending completion points, where it is [m],
+    and the cells it newly covered."""
+
+    robot: RobotId
+    seq: Count
+    tick: Count
     cell: int
-    next: list[int] = field(default_factory=list)
+    next: list[Cell] = []
     mode: str = "moving"
-    visits: int = 0
-    x: float = 0.0
-    y: float = 0.0
+    visits: Count = 0
+    x: Finite = 0.0
+    y: Finite = 0.0
+    covered: list[Cell] = []
 
 
-@dataclass
-class VisitsMsg(Message):
-    TYPE: ClassVar[str] = "visits"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "points": "points"}
-    robot: str
-    points: list[list[float]] = field(default_factory=list)
+class TrajectoryMsg(Message, tag="trajectory"):
+    """Rows (t, x, y, theta) of every robot since the last batch, up to and including
+    tick ``tick``; ``seen`` the answers the simulator has had per robot, ``lost`` the
+    robots it no longer asks (agent gone, or body dead); ``final`` ends the rows."""
+
+    tick: Count = 0
+    rows: dict[RobotId, list[Row]] = {}
+    final: bool = False
+    seen: dict[RobotId, Count] = {}
+    lost: list[RobotId] = []
 
 
-@dataclass
-class CoverageDeltaMsg(Message):
-    TYPE: ClassVar[str] = "coverage_delta"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "tick": int, "cells": "cells"}
-    robot: str
+class AckMsg(Message, tag="ack"):
+    """The coordinator has acted on the batch of tick ``tick``: new regions
+    (``assignments``, revision ``revision``), new completion points (``visits``), lost
+    robots' bodies (x, y) [m]; ``end`` non-empty ends the run (the reason)."""
+
     tick: int
-    cells: list[int]
+    revision: int = 0
+    assignments: dict[RobotId, list[Cell]] = {}
+    visits: dict[RobotId, list[VisitPoint]] = {}
+    lost: dict[RobotId, XY] = {}
+    end: str = ""
 
 
-@dataclass
-class CoverageMapMsg(Message):
-    TYPE: ClassVar[str] = "coverage_map"
-    SCHEMA: ClassVar[dict[str, Any]] = {"n_cells": int, "cells": "cells", "t": float}
-    n_cells: int
-    cells: list[int]
-    t: float = 0.0
+class CoverageMapMsg(Message, tag="coverage_map"):
+    n_cells: Count
+    cells: list[Cell]
+    t: Finite = 0.0
 
 
-@dataclass
-class AssignmentMsg(Message):
-    TYPE: ClassVar[str] = "assign"
-    SCHEMA: ClassVar[dict[str, Any]] = {"robot": str, "revision": int, "cells": "cells"}
-    robot: str
+class AssignmentMsg(Message, tag="assign"):
+    robot: RobotId
     revision: int
-    cells: list[int]
+    cells: list[Cell]
 
 
-@dataclass
-class ProgressMsg(Message):
-    TYPE: ClassVar[str] = "progress"
-    SCHEMA: ClassVar[dict[str, Any]] = {"t": float, "coverage_pct": float, "covered": int,
-                                        "n_cells": int, "robots": "robots"}
-    t: float
-    coverage_pct: float
-    covered: int
-    n_cells: int
-    robots: dict = field(default_factory=dict)
+class RobotProgress(msgspec.Struct, forbid_unknown_fields=True):
+    mode: str = "starting"
+    alive: bool = True
 
 
-@dataclass
-class DoneMsg(Message):
-    TYPE: ClassVar[str] = "done"
-    SCHEMA: ClassVar[dict[str, Any]] = {"reason": str, "t": float}
+class ProgressMsg(Message, tag="progress"):
+    t: Finite
+    coverage_pct: Finite
+    covered: Count
+    n_cells: Count
+    robots: dict[RobotId, RobotProgress] = {}
+
+
+class DoneMsg(Message, tag="done"):
     reason: str
-    t: float = 0.0
+    t: Finite = 0.0
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.TYPE: m for m in (RobotStateMsg, TrajectoryMsg, AckMsg, CommandMsg, IntentMsg,
-                        CoverageDeltaMsg, CoverageMapMsg, AssignmentMsg, VisitsMsg,
-                        ProgressMsg, DoneMsg)
+    m.__struct_config__.tag: m for m in (StateMsg, EventMsg, RouteMsg, IntentMsg,
+                                         TrajectoryMsg, AckMsg, CoverageMapMsg,
+                                         AssignmentMsg, ProgressMsg, DoneMsg)
 }
+_DECODER = msgspec.json.Decoder(StateMsg | EventMsg | RouteMsg | IntentMsg | TrajectoryMsg
+                                | AckMsg | CoverageMapMsg | AssignmentMsg | ProgressMsg
+                                | DoneMsg)
 
 
 def decode(payload: bytes, expected: type[Message] | None = None) -> Message:
     """Parse and validate one message (of type ``expected`` if given)."""
     try:
-        data = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MessageError(f"not JSON ({exc.__class__.__name__})") from None
-    if not isinstance(data, dict):
-        raise MessageError("not a JSON object")
-    if data.get("schema") != SCHEMA_VERSION:
-        raise MessageError(f"schema version {data.get('schema')!r}, expected {SCHEMA_VERSION}")
-    cls = MESSAGE_TYPES.get(data.get("type"))
-    if cls is None:
-        raise MessageError(f"unknown message type {data.get('type')!r}")
-    if expected is not None and cls is not expected:
-        raise MessageError(f"expected a {expected.TYPE!r} message, got {cls.TYPE!r}")
-    values = {}
-    names = {f.name for f in fields(cls)}
-    for name, kind in cls.SCHEMA.items():
-        if name not in data:
-            raise MessageError(f"{cls.TYPE} message lacks field {name!r}")
-        values[name] = _check(data[name], kind, name)
-    extra = set(data) - names - {"schema", "type"}
-    if extra:
-        raise MessageError(f"{cls.TYPE} message has unknown fields {sorted(extra)}")
-    return cls(**values)
+        msg = _DECODER.decode(payload)
+    except msgspec.ValidationError as exc:
+        text = str(exc)
+        if "$.schema" in text:
+            raise MessageError(f"schema version: {text}, expected {SCHEMA_VERSION}") from None
+        if "$.type" in text or "tag" in text:
+            raise MessageError(f"unknown message type ({text})") from None
+        raise MessageError(text.replace("\n", " ")) from None
+    except msgspec.DecodeError as exc:
+        raise MessageError(f"not a JSON message ({exc})".replace("\n", " ")) from None
+    if expected is not None and not isinstance(msg, expected):
+        raise MessageError(f"expected a {expected.__struct_config__.tag!r} message, "
+                           f"got {msg.TYPE!r}")
+    return msg
 
 
 def decode_sample(sample, expected: type[Message], log) -> Message | None:

@@ -431,7 +431,7 @@ def up(
         task = progress.add_task("coverage", total=100.0, info="starting")
 
         def on_progress(msg) -> None:
-            modes = " ".join(f"{r[-1]}:{v['mode'][:4]}" for r, v in sorted(msg.robots.items()))
+            modes = " ".join(f"{r[-1]}:{v.mode[:4]}" for r, v in sorted(msg.robots.items()))
             progress.update(task, completed=msg.coverage_pct,
                             info=f"{msg.coverage_pct:5.1f} %  sim {msg.t:7.1f} s  {modes}")
 

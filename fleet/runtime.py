@@ -1,14 +1,18 @@
 """The fleet's processes on the bus: coordinator (zenoh router) and simulator.
 
-Both are thin shells over pure cores (``fleet.coverage_book``, ``fleet.simulator``):
-callbacks decode and validate every message (a bad one is logged and dropped), take
-one lock, and update the core; the main loop does the timed work.
+Both are thin shells: callbacks decode and validate every message (a bad one is logged
+and dropped) and hand it, under one lock, to a pure core: the coordinator to
+``fleet.coordinator_policy.CoordinatorPolicy``, the simulator to the event-driven loop
+of ``fleet.lockstep`` (robot bases inside, agents and coordinator behind ports).
 
-Coordinator recipe: (1) load map and scenario (2) decompose the floor into regions
-(3) serve and publish assignments (4) host the coverage map: merge deltas, publish
-snapshots, answer queries (5) watch liveliness: a lost agent's cells go to the others,
-an idle one gets part of the remaining work (6) when every cell is covered, hand out
-floor-completion points, then announce completion (7) write the run record.
+Coordinator recipe: (1) load map and scenario, lay the world, make the policy (it
+splits the floor) (2) serve assignments, the coverage map and the trajectory history
+(3) hear intents (4) for each trajectory batch: wait for the intents it counts, let the
+policy act, publish its ack (5) publish progress, then the end (6) write the run record.
+
+Simulator recipe: (1) load map and scenario (2) wait for the coordinator and the agents
+(3) run the loop, asking agents on their event keys and the coordinator on the
+trajectory key (4) send the final batch.
 """
 
 from __future__ import annotations
@@ -16,29 +20,30 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 
 import numpy as np
 import zenoh
 
 from fleet import bus
-from fleet.completion_book import CompletionBook, completion_book
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_loop import REBALANCE_COOLDOWN_S
+from fleet.coordinator_policy import CoordinatorPolicy
 from fleet.fleet_scenario import FleetScenario
 from fleet.fleet_world import build_world
+from fleet.lockstep import FleetStepper, run_lockstep
 from fleet.maps import load_map
 from fleet.scenario import sim_config_from_dict
 from fleet.sim_clock import SimClock
 from fleet.simulator import SimRobot, Simulator
 
 log = logging.getLogger("fleet")
-TRAJECTORY_BATCH_TICKS = 20  # the simulator sends the coordinator its rows every 1 s
-# A live agent that has not answered a tick after this long stands still for it.  Long:
+# An agent that has not answered an event after this long is asked again later.  Long:
 # a dead or frozen agent is dropped by its liveliness lease (3 s) well before, and a
 # timeout under load (a lazy numba compile on a busy machine) would break lockstep.
 REPLY_TIMEOUT_S = 30.0
 ACK_TIMEOUT_S = 60.0  # completion points on a big map take a while; beyond this, go on
-STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
+BARRIER_TIMEOUT_S = 10.0  # how long to wait for messages a batch or event counts
+JOIN_TIMEOUT_S = 60.0  # agents that have not joined by then count as lost
+PROGRESS_EVERY_S = 0.2  # wall seconds between progress messages
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
@@ -57,6 +62,11 @@ def wait_for_token(session, key: str, deadline_s: float) -> bool:
         sub.undeclare()
 
 
+def publisher(session, key: str):
+    """A publisher for what must arrive, in order, without batching delay."""
+    return session.declare_publisher(key, congestion_control=BLOCK, express=True)
+
+
 def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.Event,
                     write_record) -> int:
     """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when complete."""
@@ -65,36 +75,29 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
     first = scenario.start(scenario.robot_ids[0])
     world = build_world(occ, scenario.robot, (first[0], first[1]))
     robots = scenario.robot_ids
-    book = CoverageBook(world, robots, scenario.method)
-    lock = threading.Lock()
-    rows: dict[str, list[tuple[float, float, float, float]]] = {r: [] for r in robots}
-    last_t: dict[str, float] = {}
-    modes: dict[str, bus.IntentMsg] = {}
-    positions = {r: world.cell_of(*scenario.start(r)[:2]) for r in robots}
-    book.partition(positions)  # (2)
+    policy = CoordinatorPolicy(world, robots, {r: scenario.start(r) for r in robots},
+                               scenario.method, scenario.max_sim_s)
+    lock = threading.Condition()
+    heard = dict.fromkeys(robots, 0)  # intents heard per robot (their seq)
+    batches: deque[bus.TrajectoryMsg] = deque()
+    final = threading.Event()
     with zenoh.open(bus.session_config("router", listen=listen)) as session:
-        pubs = {r: session.declare_publisher(bus.assign_key(f, r), congestion_control=BLOCK,
-                                             express=True) for r in robots}
-        # Everything an agent must see before the next state is express, like the states
-        # themselves: a batched message could be overtaken by an express one.
-        visits_pubs = {r: session.declare_publisher(bus.visits_key(f, r),
-                                                    congestion_control=BLOCK, express=True)
-                       for r in robots}
+        assign_pubs = {r: publisher(session, bus.assign_key(f, r)) for r in robots}
+        ack_pub = publisher(session, bus.key(f, "sim", "ack"))
         map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
         progress_pub = session.declare_publisher(bus.key(f, "progress"))
         done_pub = session.declare_publisher(bus.key(f, "done"), congestion_control=BLOCK)
-        ack_pub = session.declare_publisher(bus.key(f, "sim", "ack"), congestion_control=BLOCK,
-                                            express=True)
 
         def assignment(r: str) -> bus.AssignmentMsg:
-            return bus.AssignmentMsg(r, book.revision, book.cells_of(r))
+            return bus.AssignmentMsg(robot=r, revision=policy.book.revision,
+                                     cells=policy.book.cells_of(r))
 
-        def publish_assignments() -> None:
-            for r in robots:
-                if r in book.alive:
-                    pubs[r].put(assignment(r).encode())
+        def snapshot() -> bus.CoverageMapMsg:
+            return bus.CoverageMapMsg(n_cells=world.n_cells,
+                                      cells=np.nonzero(policy.book.covered)[0].tolist(),
+                                      t=policy.t)
 
-        def on_assign_query(query) -> None:  # (3)
+        def on_assign_query(query) -> None:  # (2)
             try:
                 r = bus.robot_of(str(query.key_expr))
             except bus.MessageError:
@@ -103,11 +106,6 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 if r in robots:
                     query.reply(bus.assign_key(f, r), assignment(r).encode())
 
-        def snapshot() -> bus.CoverageMapMsg:
-            t = max(last_t.values(), default=0.0)
-            return bus.CoverageMapMsg(world.n_cells, [int(c) for c in np.nonzero(book.covered)[0]],
-                                      t)
-
         def on_map_query(query) -> None:
             with lock:
                 query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
@@ -115,314 +113,267 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         def on_history_query(query) -> None:
             """Every trajectory row so far, so a late viewer catches up."""
             with lock:
-                history = {r: [list(row) for row in v] for r, v in rows.items()}
-                reply = bus.TrajectoryMsg(last_tick[0], history, False)
+                reply = bus.TrajectoryMsg(tick=0, rows={r: list(v) for r, v in
+                                                        policy.rows.items()})
             query.reply(bus.key(f, "sim", "history"), reply.encode())
 
-        def on_delta(sample) -> None:  # (4)
-            msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
-            if msg is not None:
+        def on_intent(sample) -> None:  # (3)
+            msg = bus.decode_sample(sample, bus.IntentMsg, log)
+            if msg is None or msg.robot not in heard:
+                return
+            with lock:
+                heard[msg.robot] = max(heard[msg.robot], msg.seq)
+                policy.on_intent(msg)
+                lock.notify_all()
+
+        sim_gone = threading.Event()
+
+        def on_sim_alive(sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
                 with lock:
-                    book.merge(msg.cells)
-
-        visits: list[CompletionBook | None] = [None]  # (6), once every cell is covered
-
-        def publish_visits() -> None:
-            for r in robots:
-                if r in book.alive:
-                    visits_pubs[r].put(bus.VisitsMsg(r, visits[0].points_of(r).tolist()).encode())
-
-        final = threading.Event()
-        batches = threading.Condition(lock)
-        pending_ticks: list[int] = []  # batches to act on and ack, in arrival order
-        last_tick = [0]
+                    sim_gone.set()
+                    lock.notify_all()
 
         def on_trajectory(sample) -> None:
             msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
             if msg is None:
                 return
-            with batches:
-                pending_ticks.append(msg.tick)
-                last_tick[0] = max(last_tick[0], msg.tick)
-                batches.notify()
-                for r, good in bus.trajectory_rows(msg).items():
-                    if r not in rows:
-                        continue
-                    rows[r].extend(good)
-                    if visits[0] is not None and good:
-                        visits[0].passed(np.array(good)[:, 1:3])
-                    if good:
-                        last_t[r] = good[-1][0]
-                        cell = world.cell_of(good[-1][1], good[-1][2])
-                        if cell >= 0:
-                            positions[r] = cell
             if msg.final:
                 final.set()
-
-        def on_intent(sample) -> None:
-            msg = bus.decode_sample(sample, bus.IntentMsg, log)
-            if msg is not None and msg.robot in rows:
-                with lock:
-                    modes[msg.robot] = msg
-                    if msg.cell >= 0:
-                        positions[msg.robot] = msg.cell
-
-        lost: list[str] = []
-
-        def on_alive(sample) -> None:  # (5)
-            if sample.kind != zenoh.SampleKind.DELETE:
-                return
-            try:
-                r = bus.robot_of(str(sample.key_expr))
-            except bus.MessageError:
                 return
             with lock:
-                lost.append(r)
+                batches.append(msg)
+                lock.notify_all()
 
         subs = [
             session.declare_queryable(bus.key(f, "assign", "*"), on_assign_query),
             session.declare_queryable(bus.key(f, "coverage", "map"), on_map_query),
             session.declare_queryable(bus.key(f, "sim", "history"), on_history_query),
-            session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
-            session.declare_subscriber(bus.key(f, "sim", "trajectory"), on_trajectory),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
-            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"), on_alive),
+            session.declare_subscriber(bus.key(f, "sim", "trajectory"), on_trajectory),
+            session.liveliness().declare_subscriber(bus.alive_key(f, "sim"), on_sim_alive),
         ]
         ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
         log.info("coordinator ready: %d cells, %d robots", world.n_cells, len(robots))
-        completing_t = None  # sim time the completion points went out
-        progress_mark = [0, 0.0]  # covered cells, sim time they were reached
-        last_rebalance = -np.inf
-        last_publish = 0.0
         reason = "stopped"
-
-        def decide(t: float) -> str | None:
-            """One decision step at sim time t (a batch boundary); the end reason or None."""
-            nonlocal completing_t, last_rebalance
-            for r in lost:
-                if r in book.alive:
-                    # Where the body may be: last seen, last cell, the cell it headed for.
-                    body = [positions.get(r, -1)]
-                    if r in modes:
-                        body += [modes[r].cell, *modes[r].next]
-                    book.robot_lost(r, {k: v for k, v in positions.items() if k != r}, body,
-                                    tuple(rows[r][-1][1:3]) if rows[r] else None)
-                    log.info("t=%.1f %s lost: its cells go to the others", t, r)
-                    publish_assignments()
-                    here = {o: np.array(rows[o][-1][1:3]) for o in book.alive if rows[o]}
-                    if visits[0] is not None and visits[0].robot_lost(r, world, here):
-                        publish_visits()
-            lost.clear()
-            alive = [r for r in robots if r in book.alive]
-            idle = [r for r in alive if modes.get(r) is not None and modes[r].mode == "idle"
-                    and modes[r].visits == 0]
-            cooled = t - last_rebalance >= REBALANCE_COOLDOWN_S
-            if idle and cooled and completing_t is None and book.rebalance_if_idle(positions):
-                last_rebalance = t
-                publish_assignments()
-            here = {r: np.array(rows[r][-1][1:3]) for r in alive if rows[r]}
-            if idle and cooled and completing_t is not None and \
-                    visits[0].reshare_if_idle(world, here, idle):
-                last_rebalance = t
-                publish_visits()
-                log.info("t=%.1f completion points re-shared for %s", t, ", ".join(idle))
-            if book.complete and completing_t is None:  # (6)
-                completing_t = t
-                visits[0] = completion_book(world, rows, alive)
-                publish_visits()
-                log.info("t=%.1f cells covered; %d completion points", t,
-                         len(visits[0].points))
-            if completing_t is not None and t > completing_t and all(
-                    modes.get(r) is not None and modes[r].visits == 0
-                    and modes[r].mode in ("idle", "waiting") for r in alive):
-                return "complete"
-            covered_now = int(book.covered.sum())
-            if covered_now != progress_mark[0]:
-                progress_mark[:] = [covered_now, t]
-            elif completing_t is None and t - progress_mark[1] > STALL_S and all(
-                    modes.get(r) is not None and modes[r].mode in ("waiting", "idle")
-                    for r in alive):
-                log.warning("t=%.1f no new coverage for %.0f s: %d cells unreachable",
-                            t, STALL_S, world.n_cells - covered_now)
-                return "stalled"
-            if t >= scenario.max_sim_s:
-                return "time limit"
-            return None
-
-        # Decisions happen only at batch boundaries, then the batch is acked: in lockstep
-        # they take effect at a fixed tick whatever the machine load (see fleet.bus).
+        last_progress = 0.0
+        logged = 0
         while not stop.is_set():
-            with batches:
-                batches.wait_for(lambda: pending_ticks or stop.is_set(), timeout=0.2)
-                ticks = pending_ticks[:]
-                pending_ticks.clear()
-                t = max(last_t.values(), default=0.0)
-                end = decide(t) if ticks else None
-                if end is None and time.monotonic() - last_publish > 0.2:
-                    last_publish = time.monotonic()
+            if sim_gone.is_set() and not batches:
+                reason = "simulator lost"
+                log.error("the simulator is gone")
+                break
+            with lock:
+                lock.wait_for(lambda: batches or stop.is_set() or sim_gone.is_set(),
+                              timeout=PROGRESS_EVERY_S)
+                batch = batches.popleft() if batches else None
+                ack = None
+                if batch is not None:  # (4)
+                    counted = lambda b=batch: all(  # noqa: E731
+                        heard[r] >= n for r, n in b.seen.items() if r in heard
+                        and r not in b.lost)
+                    if not lock.wait_for(counted, timeout=BARRIER_TIMEOUT_S):
+                        log.warning("tick %d: intents the batch counts did not come in %.0f s",
+                                    batch.tick, BARRIER_TIMEOUT_S)
+                    ack = policy.on_batch(batch)
+                for line in policy.log[logged:]:
+                    log.info("%s", line)
+                logged = len(policy.log)
+                if ack is not None and ack.assignments:
+                    for r in ack.assignments:
+                        assign_pubs[r].put(assignment(r).encode())
+                if time.monotonic() - last_progress > PROGRESS_EVERY_S:  # (5)
+                    last_progress = time.monotonic()
                     map_pub.put(snapshot().encode())
                     progress_pub.put(bus.ProgressMsg(
-                        t, book.coverage_pct, int(book.covered.sum()), world.n_cells,
-                        {r: {"mode": modes[r].mode if r in modes else "starting",
-                             "alive": r in book.alive} for r in robots}).encode())
-            if end is not None:
-                reason = end
-                break
-            for tick in ticks:
-                ack_pub.put(bus.AckMsg(tick).encode())
+                        t=policy.t, coverage_pct=policy.book.coverage_pct,
+                        covered=int(policy.book.covered.sum()), n_cells=world.n_cells,
+                        robots={r: bus.RobotProgress(mode=policy.mode(r),
+                                                     alive=r in policy.book.alive)
+                                for r in robots}).encode())
+            if ack is not None:
+                ack_pub.put(ack.encode())
+                if ack.end:
+                    reason = ack.end
+                    break
         with lock:
-            t = max(last_t.values(), default=0.0)
-            done_pub.put(bus.DoneMsg(reason, t).encode())
-            log.info("t=%.1f run over: %s", t, reason)
+            done_pub.put(bus.DoneMsg(reason=reason, t=policy.t).encode())
+            log.info("t=%.1f run over: %s", policy.t, reason)
         final.wait(5.0)  # the simulator's last rows
         with lock:
-            write_record(world, {r: np.array(v).reshape(-1, 4) for r, v in rows.items()},
-                         book, reason == "complete", t)  # (7)
+            write_record(world, {r: np.array(v, dtype=float).reshape(-1, 4)
+                                 for r, v in policy.rows.items()},
+                         policy.book, reason == "complete", policy.t)  # (6)
         ready.undeclare()
         for s in subs:
             s.undeclare()
     return 0 if reason == "complete" else 1
 
 
+class AgentsOnBus:
+    """The agents behind the simulator's event and route keys (an AgentPort)."""
+
+    def __init__(self, session, fleet: str, robots: list[str], stop: threading.Event,
+                 reply_timeout_s: float) -> None:
+        self.lock = threading.Condition()
+        self.stop = stop
+        self.reply_timeout_s = reply_timeout_s
+        self.alive: set[str] = set()
+        self.joined: set[str] = set()
+        self.reported: set[str] = set()
+        self.routes: dict[str, deque[bus.RouteMsg]] = {r: deque() for r in robots}
+        self.pubs = {r: publisher(session, bus.robot_key(fleet, r, "event")) for r in robots}
+        self.subs = [
+            session.declare_subscriber(bus.key(fleet, "robot", "*", "route"), self._on_route),
+            session.liveliness().declare_subscriber(bus.key(fleet, "alive", "agent", "*"),
+                                                    self._on_alive, history=True),
+        ]
+
+    def _on_route(self, sample) -> None:
+        msg = bus.decode_sample(sample, bus.RouteMsg, log)
+        if msg is None or msg.robot not in self.routes:
+            return
+        if bus.robot_of(str(sample.key_expr)) != msg.robot:
+            log.warning("dropped a route for %s on %s", msg.robot, sample.key_expr)
+            return
+        with self.lock:
+            self.routes[msg.robot].append(msg)
+            self.lock.notify_all()
+
+    def _on_alive(self, sample) -> None:
+        try:
+            r = bus.robot_of(str(sample.key_expr))
+        except bus.MessageError:
+            return
+        with self.lock:
+            if r not in self.routes:
+                return
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(r)
+                self.joined.add(r)
+            else:
+                self.alive.discard(r)
+            self.lock.notify_all()
+
+    def wait_joined(self, deadline_s: float) -> set[str]:
+        """Wait until every agent has joined or the deadline; the ones that have not."""
+        with self.lock:
+            self.lock.wait_for(lambda: self.joined >= set(self.routes) or self.stop.is_set(),
+                               timeout=deadline_s)
+            return set(self.routes) - self.joined
+
+    def ask(self, event: bus.EventMsg) -> None:
+        self.pubs[event.robot].put(event.encode())
+
+    def answer(self, event: bus.EventMsg) -> bus.RouteMsg | None:
+        r = event.robot
+        queue = self.routes[r]
+
+        def answered() -> bool:
+            while queue and queue[0].seq < event.seq:
+                queue.popleft()  # answers to earlier questions, late
+            return bool(queue) or r not in self.alive or self.stop.is_set()
+
+        with self.lock:
+            if not self.lock.wait_for(answered, timeout=self.reply_timeout_s):
+                log.warning("tick %d: no answer from %s in %.0f s; asking again later",
+                            event.tick, r, self.reply_timeout_s)
+            return queue.popleft() if queue else None
+
+    def arrived(self) -> list[bus.RouteMsg]:
+        with self.lock:
+            out = [m for q in self.routes.values() for m in q]
+            for q in self.routes.values():
+                q.clear()
+        return out
+
+    def gone(self) -> list[str]:
+        with self.lock:
+            out = sorted(set(self.routes) - self.alive - self.reported)
+            self.reported |= set(out)
+        return out
+
+
+class CoordinatorOnBus:
+    """The coordinator behind the trajectory and ack keys (a CoordinatorPort)."""
+
+    def __init__(self, session, fleet: str, stop: threading.Event) -> None:
+        self.lock = threading.Condition()
+        self.stop = stop
+        self.acks: dict[int, bus.AckMsg] = {}
+        self.pub = session.declare_publisher(bus.key(fleet, "sim", "trajectory"),
+                                             congestion_control=BLOCK)
+        self.sub = session.declare_subscriber(bus.key(fleet, "sim", "ack"), self._on_ack)
+
+    def _on_ack(self, sample) -> None:
+        msg = bus.decode_sample(sample, bus.AckMsg, log)
+        if msg is not None:
+            with self.lock:
+                self.acks[msg.tick] = msg
+                self.lock.notify_all()
+
+    def batch(self, msg: bus.TrajectoryMsg) -> bus.AckMsg | None:
+        self.pub.put(msg.encode())
+        if msg.final:
+            return None
+        with self.lock:
+            if not self.lock.wait_for(lambda: msg.tick in self.acks or self.stop.is_set(),
+                                      timeout=ACK_TIMEOUT_S):
+                log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
+                            msg.tick, ACK_TIMEOUT_S)
+            return self.acks.pop(msg.tick, None)
+
+
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
             reply_timeout_s: float = REPLY_TIMEOUT_S) -> int:
-    """Simulate the fleet's robots on the bus until the coordinator says done."""
+    """Simulate the fleet's robots on the bus until the coordinator ends the run."""
     f = scenario.fleet
-    occ = load_map(scenario.map)
+    occ = load_map(scenario.map)  # (1)
     robots = scenario.robot_ids
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots},
                     sim_config_from_dict(scenario.sim))
-    states = sim.reset(scenario.seed, {r: scenario.start(r) for r in robots})
-    lock = threading.Lock()
-    got = threading.Condition(lock)
-    commands: dict[str, bus.CommandMsg] = {}
-    alive_agents: set[str] = set()
-    acked = [-1]  # the last batch tick the coordinator has acted on
-    current = [0]  # the tick whose commands are awaited
-    done = threading.Event()
+    stepper = FleetStepper(sim, {r: scenario.start(r) for r in robots}, scenario.seed)
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
-        pubs = {r: session.declare_publisher(bus.state_key(f, r), congestion_control=BLOCK,
-                                             express=True) for r in robots}
-
-        def waiting_for() -> bool:
-            """Some live agent has not answered the current tick yet."""
-            return any(r in alive_agents and states[r].alive and
-                       (r not in commands or commands[r].tick < current[0]) for r in robots)
-
-        def on_cmd(sample) -> None:
-            msg = bus.decode_sample(sample, bus.CommandMsg, log)
-            if msg is not None and msg.robot in pubs:
-                with got:
-                    commands[msg.robot] = msg
-                    if not waiting_for():  # wake the loop once, when the tick is complete
-                        got.notify_all()
-
-        def on_alive(sample) -> None:
-            try:
-                r = bus.robot_of(str(sample.key_expr))
-            except bus.MessageError:
-                return
-            with got:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    alive_agents.add(r)
-                else:
-                    alive_agents.discard(r)
-                got.notify_all()
-
+        agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)
+        coordinator = CoordinatorOnBus(session, f, stop)
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
-                with got:
-                    done.set()
-                    got.notify_all()
+                stop.set()
 
-        def on_ack(sample) -> None:
-            msg = bus.decode_sample(sample, bus.AckMsg, log)
-            if msg is not None:
-                with got:
-                    acked[0] = max(acked[0], msg.tick)
-                    got.notify_all()
-
-        subs = [
-            session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
-            session.declare_subscriber(bus.key(f, "robot", "*", "cmd"), on_cmd),
-            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
-                                                    on_alive, history=True),
-            session.declare_subscriber(bus.key(f, "done"), on_done),
-        ]
+        done = session.declare_subscriber(bus.key(f, "done"), on_done)
+        state_pubs = {r: session.declare_publisher(bus.robot_key(f, r, "state")) for r in robots}
         token = session.liveliness().declare_token(bus.alive_key(f, "sim"))
-        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
+        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (2)
             log.error("no coordinator on %s after 60 s", connect)
             return 2
-        deadline = time.monotonic() + 60.0
-        with got:
-            while not set(robots) <= alive_agents and time.monotonic() < deadline:
-                got.wait(0.1)
-        traj_pub = session.declare_publisher(bus.key(f, "sim", "trajectory"),
-                                             congestion_control=BLOCK)
-        batch: dict[str, list[list[float]]] = {r: [] for r in robots}
-
-        def flush(tick: int, final: bool = False) -> None:
-            traj_pub.put(bus.TrajectoryMsg(tick, {r: v for r, v in batch.items()},
-                                           final).encode())
-            for v in batch.values():
-                v.clear()
-
-        def wait_for_ack(tick: int) -> None:
-            """Hold tick ``tick`` until the coordinator has acted on its batch."""
-            until = time.monotonic() + ACK_TIMEOUT_S
-            with got:
-                while acked[0] < tick and not done.is_set() and not stop.is_set():
-                    if time.monotonic() > until:
-                        log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
-                                    tick, ACK_TIMEOUT_S)
-                        return
-                    got.wait(0.05)
-
+        missing = agents.wait_joined(JOIN_TIMEOUT_S)
+        if missing:
+            log.warning("agents %s did not join in %.0f s: their robots are lost",
+                        ", ".join(sorted(missing)), JOIN_TIMEOUT_S)
         clock = SimClock(scenario.speed)
-        tick = 0
-        waited = waited_ack = 0.0
         started = time.monotonic()
-        while not stop.is_set() and not done.is_set():
-            if tick and tick % 2000 == 0:
+
+        def after_tick(s: FleetStepper) -> None:
+            if s.batch_due:
+                for r, st in s.states.items():
+                    state_pubs[r].put(bus.StateMsg(
+                        robot=r, t=st.t, x=st.x, y=st.y, theta=st.theta, v=st.v,
+                        omega=st.omega, alive=st.alive, collisions=st.collisions).encode())
+            if s.tick % 2000 == 0:
                 wall = time.monotonic() - started
-                log.info("tick %d: %.2f ms per tick, %.2f ms waiting for agents, %.2f ms for "
-                         "the coordinator, %.1fx real time", tick, 1e3 * wall / tick,
-                         1e3 * waited / tick, 1e3 * waited_ack / tick, sim.t / wall)
-            for r in robots:
-                st = states[r]
-                batch[r].append([st.t, st.x, st.y, st.theta])
-            if tick % TRAJECTORY_BATCH_TICKS == 0:
-                flush(tick)
-                t_ack = time.monotonic()
-                wait_for_ack(tick)
-                waited_ack += time.monotonic() - t_ack
-            for r in robots:
-                st = states[r]
-                near = st.nearest or (bus.NO_BODY, bus.NO_BODY)
-                pubs[r].put(bus.RobotStateMsg(r, tick, st.t, st.x, st.y, st.theta, st.v,
-                                              st.omega, st.alive, st.collisions,
-                                              *near).encode())
-            t_wait = time.monotonic()
-            with got:
-                current[0] = tick
-                if scenario.speed is None:  # lockstep: every live agent answers this tick
-                    until = time.monotonic() + reply_timeout_s
-                    while time.monotonic() < until and not done.is_set() and waiting_for():
-                        got.wait(0.05)
-                    if waiting_for() and not done.is_set():
-                        late = [r for r in robots if r in alive_agents and states[r].alive
-                                and (r not in commands or commands[r].tick < tick)]
-                        log.warning("tick %d: no command from %s in %.0f s; they stand still",
-                                    tick, ", ".join(late), reply_timeout_s)
-                step = {r: (m.v, m.omega) for r, m in commands.items()
-                        if m.tick == tick or scenario.speed is not None}
-            waited += time.monotonic() - t_wait
-            states = sim.step(step)
-            tick += 1
-            clock.wait_until(sim.t)
-        flush(tick, final=True)
+                log.info("tick %d: %.3f ms per tick, %d events, %.1fx real time", s.tick,
+                         1e3 * wall / s.tick, sum(s.asked.values()), s.sim.t / wall)
+            clock.wait_until(s.sim.t)
+
+        end = run_lockstep(stepper, agents, coordinator, scenario.speed is None,  # (3)
+                           stop.is_set, after_tick)
+        wall = time.monotonic() - started
+        log.info("run over at tick %d (%s): %.1f s wall, %.1fx real time, %d events",
+                 stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9),
+                 sum(stepper.asked.values()))
+        coordinator.batch(stepper.take_batch(final=True))  # (4)
         token.undeclare()
-        for s in subs:
+        done.undeclare()
+        for s in [*agents.subs, coordinator.sub]:
             s.undeclare()
     return 0
-

@@ -12,8 +12,9 @@ Each step (fixed dt, default 50 ms) does, in this order:
    image included) or another body at its current place is stopped at contact: the
    robot stops there with zero velocity and a collision event is logged.  Bodies
    therefore never overlap and nothing passes through anything;
-4. odometry (optionally noisy), a proximity reading (the offset to the nearest other
-   body within NEAR_RANGE_M) and lidar scans (``fleet.lidar``) are taken.
+4. odometry (optionally noisy), a proximity reading (the offset from the robot's centre
+   to the nearest point of the nearest other body, within NEAR_RANGE_M, as a range
+   sensor sees it) and lidar scans (``fleet.lidar``) are taken.
 
 All randomness comes from the generator made in ``reset(seed)``: the same seed, starts
 and commands give the same states at every step.
@@ -25,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from fleet.footprint import blocked_with_border
 from fleet.geometry import segment_is_clear
@@ -104,7 +106,7 @@ class RobotState:
     collisions: int = 0
     odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scan: np.ndarray | None = None
-    nearest: tuple[float, float] | None = None  # (dx, dy) [m] to the nearest body in range
+    nearest: tuple[float, float] | None = None  # (dx, dy) [m] to the nearest body surface
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,11 @@ class Simulator:
         self.robots = dict(sorted(robots.items()))
         self.config = config if config is not None else SimConfig()
         self.blocked_padded = blocked_with_border(occ.free)
+        # Distance [px] from each (padded) pixel centre to the nearest blocked one: a
+        # motion far from every wall needs no exact check (see _surely_clear).
+        self._wall_distance_px = ndimage.distance_transform_edt(~self.blocked_padded)
+        ox, oy, yaw = occ.origin
+        self._frame = (ox, oy, math.cos(yaw), math.sin(yaw), occ.resolution_m, occ.shape[0])
         for fault in self.config.faults:
             if fault.robot not in self.robots:
                 raise ValueError(f"fault names unknown robot {fault.robot!r}")
@@ -151,19 +158,24 @@ class Simulator:
 
     # -- geometry ---------------------------------------------------------------------
     def _to_px(self, x: float, y: float) -> tuple[float, float]:
-        ox, oy, yaw = self.occ.origin
+        ox, oy, c, s, res, height = self._frame
         dx, dy = x - ox, y - oy
-        c, s = math.cos(yaw), math.sin(yaw)
         u = c * dx + s * dy
         v = -s * dx + c * dy
-        res = self.occ.resolution_m
-        return self.occ.shape[0] - v / res, u / res
+        return height - v / res, u / res
 
     def _wall_clear(self, a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:
         ar, ac = self._to_px(*a)
+        res = self._frame[4]
+        reach_px = (radius_m + math.hypot(b[0] - a[0], b[1] - a[1])) / res
+        i, j = math.floor(ar) + 1, math.floor(ac) + 1
+        h, w = self._wall_distance_px.shape
+        # A point lies within sqrt(2)/2 px of its pixel's centre and a blocked square
+        # within sqrt(2)/2 px of its own: farther than reach + 1.5 px, nothing can touch.
+        if 0 <= i < h and 0 <= j < w and self._wall_distance_px[i, j] > reach_px + 1.5:
+            return True
         br, bc = self._to_px(*b)
-        return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc,
-                                     radius_m / self.occ.resolution_m))
+        return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc, radius_m / res))
 
     def _wall_clearance(self, a: tuple[float, float], low_m: float, high_m: float) -> float:
         """The largest radius in [low_m, high_m] [m] at which a disk at ``a`` is clear
@@ -191,10 +203,12 @@ class Simulator:
                 out.append((i, _path_point(pts, cum, self._obstacle_s[i]), ob.radius_m))
         return out
 
-    def _bodies_except(self, robot_id: str) -> list[tuple[str, np.ndarray, float]]:
-        bodies = [(rid, np.array([st.x, st.y]), self.robots[rid].radius_m)
+    def _bodies_except(self, robot_id: str) -> list[tuple[str, float, float, float]]:
+        """(name, x [m], y [m], radius [m]) of every other body present now."""
+        bodies = [(rid, st.x, st.y, self.robots[rid].radius_m)
                   for rid, st in self.states.items() if rid != robot_id]
-        bodies += [(f"obstacle {i}", c, r) for i, c, r in self.obstacle_positions()]
+        bodies += [(f"obstacle {i}", float(c[0]), float(c[1]), r)
+                   for i, c, r in self.obstacle_positions()]
         return bodies
 
     # -- API --------------------------------------------------------------------------
@@ -281,14 +295,13 @@ class Simulator:
                     else:
                         hi = mid
                 stop, hit = lo, "wall"
-            p0 = np.array(a)
-            d = np.array(b) - p0
-            dd = float(d @ d)
-            for name, centre, r_other in self._bodies_except(st.robot):
+            d0, d1 = b[0] - a[0], b[1] - a[1]
+            dd = d0 * d0 + d1 * d1
+            for name, cx, cy, r_other in self._bodies_except(st.robot):
                 reach = radius + r_other
-                rel = p0 - centre
-                bq = float(rel @ d)
-                cq = float(rel @ rel) - reach * reach
+                rel0, rel1 = a[0] - cx, a[1] - cy
+                bq = rel0 * d0 + rel1 * d1
+                cq = rel0 * rel0 + rel1 * rel1 - reach * reach
                 if bq >= 0:  # moving away from (or past) this body
                     continue
                 disc = bq * bq - dd * cq
@@ -339,11 +352,12 @@ class Simulator:
     def _sense(self) -> None:
         for rid, st in self.states.items():
             best, offset = NEAR_RANGE_M, None
-            for _, centre, _ in self._bodies_except(rid):
-                dx, dy = float(centre[0] - st.x), float(centre[1] - st.y)
+            for _, cx, cy, r_other in self._bodies_except(rid):
+                dx, dy = cx - st.x, cy - st.y
                 d = math.hypot(dx, dy)
-                if d < best:
-                    best, offset = d, (dx, dy)
+                if d - r_other < best:
+                    scale = max(d - r_other, 0.0) / max(d, 1e-12)
+                    best, offset = d - r_other, (dx * scale, dy * scale)
             st.nearest = offset
         spec = self.config.lidar
         if spec is None:
@@ -353,7 +367,7 @@ class Simulator:
                 st.scan = None
                 continue
             bodies = self._bodies_except(rid)
-            centres = np.array([c for _, c, _ in bodies]).reshape(-1, 2)
-            radii = np.array([r for _, _, r in bodies])
+            centres = np.array([(cx, cy) for _, cx, cy, _ in bodies]).reshape(-1, 2)
+            radii = np.array([r for _, _, _, r in bodies])
             st.scan = scan(self.occ, self.blocked_padded, (st.x, st.y, st.theta), spec,
                            centres, radii, self._rng)

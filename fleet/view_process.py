@@ -33,7 +33,7 @@ METRICS_EVERY_S = 2.0  # time-series points per sim second: enough for runs of m
 
 def rows_of(msg: bus.TrajectoryMsg, robots: list[str]) -> dict[str, np.ndarray]:
     """The well-formed (t, x, y, theta) rows of a trajectory batch, per known robot."""
-    return {r: np.array(good, dtype=float) for r, good in bus.trajectory_rows(msg).items()
+    return {r: np.array(good, dtype=float) for r, good in msg.rows.items()
             if r in robots and good}
 
 

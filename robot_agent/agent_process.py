@@ -1,17 +1,20 @@
 """The robot agent process: an ``AgentBrain`` wired to the bus.
 
-It declares its liveliness token, waits for the coordinator's ready token, fetches its
-region, and then answers every state of its robot with a command (same tick), its
-newly covered cells and its intent.  Peers' intents and coverage deltas (applied at
-the tick after theirs), the full coverage map on start, new assignments and completion
-points update the brain.
-Bad messages are logged and dropped.
+Recipe: (1) lay the world from the scenario (2) subscribe: its base's events, peers'
+intents, the coordinator's acks, the end (3) wait for the coordinator's ready token,
+fetch the region and the coverage so far, declare its liveliness token (4) answer each
+event: wait for the peer intents and acks the event counts (``seen``, ``acked``; see
+``fleet.bus``), apply them and nothing newer, decide, publish the intent, then the route.
+
+Callbacks only decode and queue; the main thread decides, so a callback thread never
+waits for a message that has to come through it.  Bad messages are logged and dropped.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import queue
 import threading
 import time
 
@@ -21,10 +24,61 @@ from fleet import bus
 from fleet.fleet_scenario import FleetScenario
 from fleet.fleet_world import build_world
 from fleet.maps import load_map
-from fleet.runtime import BLOCK, wait_for_token
+from fleet.runtime import BARRIER_TIMEOUT_S, publisher, wait_for_token
+from robot_agent.answer import apply_ack, apply_intent, respond
 from robot_agent.brain import AgentBrain
 
 log = logging.getLogger("robot_agent")
+
+
+class Inbox:
+    """Peer intents and acks held until an event counts them, in the order the loop
+    made them: everything of tick j before the events of tick j (acks of tick j come
+    before the events of tick j; intents of tick j from robots asked earlier in it)."""
+
+    def __init__(self, brain: AgentBrain, ranks: dict[str, int]) -> None:
+        self.brain = brain
+        self.ranks = ranks
+        self.lock = threading.Condition()
+        self.intents: list[bus.IntentMsg] = []
+        self.acks: list[bus.AckMsg] = []
+        self.heard = dict.fromkeys(ranks, 0)
+        self.last_ack = -1
+
+    def add(self, msg: bus.IntentMsg | bus.AckMsg) -> None:
+        with self.lock:
+            if isinstance(msg, bus.AckMsg):
+                self.acks.append(msg)
+                self.last_ack = max(self.last_ack, msg.tick)
+            else:
+                self.intents.append(msg)
+                self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
+            self.lock.notify_all()
+
+    def apply_until(self, event: bus.EventMsg, stop: threading.Event) -> None:
+        """Wait for what ``event`` counts, then apply it (and nothing newer)."""
+        me = self.brain.robot
+
+        def complete() -> bool:
+            return stop.is_set() or (self.last_ack >= event.acked and all(
+                self.heard.get(r, 0) >= n for r, n in event.seen.items() if r != me))
+
+        with self.lock:
+            if not self.lock.wait_for(complete, timeout=BARRIER_TIMEOUT_S):
+                log.warning("%s: tick %d: messages the event counts did not come in %.0f s",
+                            me, event.tick, BARRIER_TIMEOUT_S)
+            due_acks = [a for a in self.acks if a.tick <= event.acked]
+            due = [i for i in self.intents if i.seq <= event.seen.get(i.robot, 0)]
+            self.acks = [a for a in self.acks if a.tick > event.acked]
+            self.intents = [i for i in self.intents if i.seq > event.seen.get(i.robot, 0)]
+        # An ack of tick j takes effect before the intents of tick j (see the class doc).
+        items = [((a.tick, 0, 0), a) for a in due_acks] + \
+                [((i.tick, 1, i.seq), i) for i in due]
+        for _key, msg in sorted(items, key=lambda item: item[0]):
+            if isinstance(msg, bus.AckMsg):
+                apply_ack(self.brain, msg)
+            else:
+                apply_intent(self.brain, msg, self.ranks[msg.robot])
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
@@ -32,151 +86,72 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     f = scenario.fleet
     if robot not in scenario.robots:
         raise ValueError(f"robot {robot!r} is not in the scenario ({', '.join(scenario.robots)})")
-    occ = load_map(scenario.map)
+    occ = load_map(scenario.map)  # (1)
     first = scenario.start(scenario.robot_ids[0])
     world = build_world(occ, scenario.robot, (first[0], first[1]))
     ranks = {r: i for i, r in enumerate(scenario.robot_ids)}
     brain = AgentBrain(world, robot, ranks[robot], rule=scenario.rule)
-    lock = threading.Lock()
-    done = threading.Event()
+    inbox = Inbox(brain, ranks)
+    events: queue.Queue[bus.EventMsg] = queue.Queue()
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
-        cmd_pub = session.declare_publisher(bus.cmd_key(f, robot), congestion_control=BLOCK,
-                                            express=True)
-        delta_pub = session.declare_publisher(bus.key(f, "coverage", "delta"),
-                                              congestion_control=BLOCK, express=True)
-        intent_pub = session.declare_publisher(bus.intent_key(f, robot),
-                                               congestion_control=BLOCK, express=True)
+        route_pub = publisher(session, bus.robot_key(f, robot, "route"))
+        intent_pub = publisher(session, bus.robot_key(f, robot, "intent"))
 
-        sent: list[tuple | None] = [None]
-        lost: set[str] = set()
-        spent = [0.0]
-
-        # Peers' intents and deltas of tick j wait here until this agent's tick j + 1
-        # (see fleet.bus): what the brain knows at a tick never depends on timing.
-        pending: list[bus.IntentMsg | bus.CoverageDeltaMsg] = []
-
-        def apply(msg: bus.IntentMsg | bus.CoverageDeltaMsg) -> None:
-            if isinstance(msg, bus.CoverageDeltaMsg):
-                brain.merge_coverage(msg.cells)
-            else:
-                brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1,
-                           ranks.get(msg.robot, -1))
-
-        def apply_pending(tick: int) -> None:
-            keep = []
-            for msg in pending:
-                if msg.tick >= tick:
-                    keep.append(msg)
-                elif isinstance(msg, bus.CoverageDeltaMsg) or msg.robot not in lost:
-                    apply(msg)
-            pending[:] = keep
-
-        def on_state(sample) -> None:
-            msg = bus.decode_sample(sample, bus.RobotStateMsg, log)
-            if msg is None or msg.robot != robot:
-                return
-            near = None if msg.near_dx >= bus.NO_BODY else (msg.near_dx, msg.near_dy)
-            t0 = time.perf_counter()
-            with lock:
-                apply_pending(msg.tick)
-                command, covered = brain.tick(msg.x, msg.y, msg.theta, msg.v, msg.omega,
-                                              msg.collisions, near)
-                spent[0] += time.perf_counter() - t0
-                if msg.tick % 2000 == 0 and msg.tick:
-                    log.info("%s: tick %d, planning and control %.3f ms per tick", robot,
-                             msg.tick, 1e3 * spent[0] / msg.tick)
-                intent = (max(brain.state.cell, 0), brain.heading_to, brain.mode,
-                          len(brain.visits))
-                with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
-                    # Deltas and intents before the command: through the router they reach
-                    # every peer before the state of the next tick does.
-                    if covered:
-                        delta_pub.put(bus.CoverageDeltaMsg(robot, msg.tick, covered).encode())
-                    # Intents go out when they change (and every second, as a heartbeat).
-                    if intent != sent[0] or msg.tick % 20 == 0:
-                        sent[0] = intent
-                        intent_pub.put(bus.IntentMsg(
-                            robot, msg.tick, intent[0], [intent[1]] if intent[1] >= 0 else [],
-                            intent[2], intent[3], msg.x, msg.y).encode())
-                    cmd_pub.put(bus.CommandMsg(robot, msg.tick, *command).encode())
+        def on_event(sample) -> None:
+            msg = bus.decode_sample(sample, bus.EventMsg, log)
+            if msg is not None and msg.robot == robot:
+                events.put(msg)
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
-            if msg is None or msg.robot == robot or msg.robot not in ranks or msg.robot in lost:
-                return
-            with lock:
-                pending.append(msg)
+            if msg is not None and msg.robot != robot and msg.robot in ranks:
+                inbox.add(msg)
 
-        def on_delta(sample) -> None:
-            msg = bus.decode_sample(sample, bus.CoverageDeltaMsg, log)
-            if msg is not None and msg.robot != robot:
-                with lock:
-                    pending.append(msg)
-
-        def on_map(reply_sample) -> None:
-            """The full map, asked for once on (re)start: a late agent catches up.  The
-            periodic snapshots are not applied (they would arrive at no fixed tick)."""
-            msg = bus.decode_sample(reply_sample, bus.CoverageMapMsg, log)
+        def on_ack(sample) -> None:
+            msg = bus.decode_sample(sample, bus.AckMsg, log)
             if msg is not None:
-                with lock:
-                    brain.merge_coverage(msg.cells)
-
-        def on_assign(sample) -> None:
-            msg = bus.decode_sample(sample, bus.AssignmentMsg, log)
-            if msg is not None and msg.robot == robot:
-                with lock:
-                    brain.assign(msg.cells, msg.revision)
-
-        def on_peer_alive(sample) -> None:
-            if sample.kind != zenoh.SampleKind.DELETE:
-                return
-            try:
-                other = bus.robot_of(str(sample.key_expr))
-            except bus.MessageError:
-                return
-            with lock:
-                for msg in [m for m in pending if m.robot == other]:  # where it was last
-                    pending.remove(msg)
-                    apply(msg)
-                old = brain.peers.get(other)
-                if old is not None:  # its body stays where it stopped: a standing obstacle
-                    # between its cell and the one it headed for (rank -1: both blocked)
-                    brain.peer(other, old.cell, old.heading_to, -1)
-                    lost.add(other)
-
-        def on_visits(sample) -> None:
-            msg = bus.decode_sample(sample, bus.VisitsMsg, log)
-            if msg is not None and msg.robot == robot:
-                with lock:
-                    brain.visit(msg.points)
+                inbox.add(msg)
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
-                done.set()
+                stop.set()
 
-        subs = [
-            session.declare_subscriber(bus.state_key(f, robot), on_state),
+        subs = [  # (2)
+            session.declare_subscriber(bus.robot_key(f, robot, "event"), on_event),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
-            session.declare_subscriber(bus.key(f, "coverage", "delta"), on_delta),
-            session.declare_subscriber(bus.assign_key(f, robot), on_assign),
-            session.declare_subscriber(bus.visits_key(f, robot), on_visits),
-            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
-                                                    on_peer_alive),
+            session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
             session.declare_subscriber(bus.key(f, "done"), on_done),
         ]
-        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
+        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
             log.error("%s: no coordinator on %s after 60 s", robot, connect)
             return 2
         for reply in session.get(bus.assign_key(f, robot)):
-            if reply.ok is not None:
-                on_assign(reply.ok)
+            msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log) if reply.ok else None
+            if msg is not None and msg.robot == robot:
+                brain.assign(msg.cells, msg.revision)
         for reply in session.get(bus.key(f, "coverage", "map")):
-            if reply.ok is not None:
-                on_map(reply.ok)
+            msg = bus.decode_sample(reply.ok, bus.CoverageMapMsg, log) if reply.ok else None
+            if msg is not None:
+                brain.merge_coverage(msg.cells)
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
-        while not stop.is_set() and not done.is_set():
-            done.wait(0.1)
+        spent, answered = 0.0, 0
+        while not stop.is_set():  # (4)
+            try:
+                event = events.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            inbox.apply_until(event, stop)
+            t0 = time.perf_counter()
+            intent, route = respond(brain, event)
+            spent += time.perf_counter() - t0
+            answered += 1
+            if answered % 500 == 0:
+                log.info("%s: %d events, %.3f ms deciding per event", robot, answered,
+                         1e3 * spent / answered)
+            with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
+                intent_pub.put(intent.encode())
+                route_pub.put(route.encode())
         token.undeclare()
         for s in subs:
             s.undeclare()

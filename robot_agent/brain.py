@@ -1,29 +1,32 @@
 """One robot's on-line coverage: the BINN planner over its region, peers as obstacles.
 
-Each control tick the brain gets its robot's pose and returns a velocity command, the
-cells it newly covered and its intent (the cell it is heading for).  Between cells the
-point-and-go controller drives the move; on reaching a cell's anchor the cell is
-covered and the planner (``robot_agent.planner``, same rules and escapes as offline)
-picks the next one among the uncovered cells of the robot's region.
+The brain is the agent side of the robot interface (``fleet.robot_base``): it is asked
+for a decision only when its robot base reports an event (route done, blocked, stuck,
+bumped, a hold that ran out) or the coordinator changed its work, and answers with a
+route (waypoints [m]) or a hold (stand still, ask again after some ticks), the cells it
+newly covered and its intent (the cell it is heading for).  When a route to a cell's
+anchor is done the cell is covered and the planner (``robot_agent.planner``, same rules
+and escapes as offline) picks the next one among the uncovered cells of the region.
 
-Peers enter as inhibitory input: a peer's cell and its edge neighbours are blocked
-(anchors of edge neighbours are closer than two robot radii), and so is the cell it
-heads for when that peer has priority (lower rank).  Deconfliction: a robot never
-starts a move into a blocked cell; it waits, and after ``patience_ticks`` it re-plans
-to another target.  Stuck detection: a move that makes no progress for
-``stuck_ticks`` is abandoned and its target cell treated as blocked for a while.
+Peers enter as inhibitory input: a peer's cell, the cell it heads for and their edge
+neighbours are blocked (anchors of edge neighbours are closer than two robot radii).
+Deconfliction: a robot never starts a move into a blocked cell; it holds, and after
+``patience_ticks`` it re-plans to another target.  A move the base gave up (blocked by
+a body, no progress, a bump) has its target cell avoided for a while.  Counters are in
+simulator ticks, so the brain behaves the same whenever it is asked.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from fleet.completion_book import REACH_M
-from fleet.controller import ControllerParams, WaypointFollower
 from fleet.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
+from fleet.robot_base import EventKind
 from robot_agent.binn import BinnParams, local_activity_step
 from robot_agent.planner import (
     PlannerState,
@@ -36,7 +39,32 @@ from robot_agent.planner import (
 )
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
-GUARD_M = 0.06  # free space kept in front of a robot towards a peer [m]
+WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
+IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
+
+
+class Mode(StrEnum):
+    """What the robot is doing, as its peers and the coordinator see it."""
+
+    STARTING = "starting"
+    MOVING = "moving"
+    COMPLETING = "completing"
+    WAITING = "waiting"
+    IDLE = "idle"
+    STUCK = "stuck"
+    LOST = "lost"
+
+
+@dataclass
+class Decision:
+    """The brain's answer to an event: a route (N, 2) [m], or none and a hold of
+    ``wake_ticks`` (0: until the coordinator says something), and the cells it newly
+    covered; ``append``: go on with the route being followed."""
+
+    waypoints: np.ndarray
+    wake_ticks: int
+    covered: list[int]
+    append: bool = False
 
 
 @dataclass
@@ -56,9 +84,8 @@ class AgentBrain:
     rule: str = "zigzag"
     params: BinnParams = field(default_factory=BinnParams)
     weights: ZigzagWeights = field(default_factory=ZigzagWeights)
-    controller: ControllerParams = field(default_factory=ControllerParams)
     patience_ticks: int = 40
-    stuck_ticks: int = 60
+    stuck_ticks: int = 60  # a cell given up on is avoided for 10 x this many ticks
 
     def __post_init__(self) -> None:
         n = self.world.n_cells
@@ -69,21 +96,18 @@ class AgentBrain:
         self.state = PlannerState(cell=-1, covered=np.ones(n, dtype=bool),
                                   activity=np.zeros(self.world.grid.shape), lane_dir=lane,
                                   shift_dir=2 if lane == 0 else 0)
-        self.follower: WaypointFollower | None = None
+        self.driving = False  # a route is out and not reported done
         self.target = -1
         self.route: list[int] = []
         self.peers: dict[str, PeerView] = {}
         self.waited = 0
-        self.no_progress = 0
-        self.last_distance = np.inf
+        self.last_tick = 0
         self.avoid: dict[int, int] = {}  # cell -> ticks left
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
         self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.pending_resume: tuple[int, int] | None = None
-        self.bumps = 0
-        self.near: tuple[float, float] | None = None
-        self.mode = "starting"
+        self.mode = Mode.STARTING
 
     # -- inputs from the bus ---------------------------------------------------------
     def assign(self, cells: list[int], revision: int) -> None:
@@ -104,20 +128,6 @@ class AgentBrain:
         (lower goes first)."""
         if robot != self.robot:
             self.peers[robot] = PeerView(cell, heading_to, rank)
-
-    def _peer_ahead(self, theta: float) -> bool:
-        """A body close in front (within 2 radii + GUARD_M, +-60 degrees): do not push on.
-
-        The body is the robot's own proximity reading (``near``, current at every tick),
-        not the peers' positions from the bus, which are up to a second old on the way
-        (intents carry them when they change), so they could make a robot yield to a
-        peer that has moved on.  In one process both give the same run (freiburg101,
-        3 robots: makespan 6,477.9 s either way)."""
-        if self.near is None:
-            return False
-        reach = 2 * self.world.floor.robot.radius_m + GUARD_M
-        dx, dy = self.near
-        return bool(np.hypot(dx, dy) < reach and np.cos(np.arctan2(dy, dx) - theta) > 0.5)
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
@@ -218,12 +228,12 @@ class AgentBrain:
         return self.mine & ~self.known_covered
 
     def blocked_cells(self, avoided: bool = True) -> set[int]:
-        """Cells this robot may not move into now: peers' cells, the cells that peers with
-        priority head for, their edge neighbours and (``avoided``) cells it gave up on."""
+        """Cells this robot may not move into now: peers' cells, the cells they head for,
+        their edge neighbours and (``avoided``) cells it gave up on.  Agents are asked in
+        rank order within a tick, so two robots never claim the same place at once."""
         blocked: set[int] = set()
         for p in self.peers.values():
-            zone = [p.cell] + ([p.heading_to] if p.rank < self.rank else [])
-            for c in zone:
+            for c in (p.cell, p.heading_to):
                 if c >= 0:
                     blocked.add(c)
                     # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.
@@ -264,27 +274,18 @@ class AgentBrain:
         return [int(c) for c in _escape(*grid.graph_csr(), blocks_work, mask,
                                         np.int64(self.state.cell))]
 
-    def _follow(self, points: np.ndarray, target: int) -> None:
+    def _follow(self, points: np.ndarray, target: int, covered: list[int]) -> Decision:
         """Drive through ``points`` [m] towards ``target`` (a cell, or -1 for a visit)."""
         self.target = target
-        self.follower = WaypointFollower(points, self.controller)
-        self.no_progress = 0
-        self.last_distance = np.inf
+        self.driving = True
+        return Decision(np.asarray(points, dtype=float).reshape(-1, 2), 0, covered)
 
-    def _start_move(self, cell: int) -> None:
-        self._follow(self.world.route_xy([self.state.cell, cell], straighten=False), cell)
-
-    def _retreat(self) -> None:
-        self.route = []
-        self._follow(self.world.anchor_xy(self.state.cell)[None, :], self.state.cell)
+    def _hold(self, wake_ticks: int, covered: list[int]) -> Decision:
+        return Decision(np.zeros((0, 2)), wake_ticks, covered)
 
     def _arrive(self) -> list[int]:
         """The robot stands on ``target``'s anchor: cover it and update the memory."""
         grid = self.world.grid
-        if self.target == self.state.cell:  # back from a move given up (see _retreat)
-            self.target = -1
-            self.follower = None
-            return []
         d = grid.blocks[self.target] - grid.blocks[self.state.cell]
         k = int(np.rint(np.arctan2(-d[0], d[1]) / (np.pi / 4))) % 8
         lane, shift = self.state.lane_dir, self.state.shift_dir
@@ -297,7 +298,6 @@ class AgentBrain:
         self.state.heading = k
         self.state.cell = self.target
         self.target = -1
-        self.follower = None
         return self._cover(self.state.cell)
 
     def _cover(self, cell: int) -> list[int]:
@@ -306,104 +306,79 @@ class AgentBrain:
         self.known_covered[cell] = True
         return [cell]
 
-    # -- the control tick ------------------------------------------------------------
-    def tick(self, x: float, y: float, theta: float, v: float = 0.0, omega: float = 0.0,
-             collisions: int = 0, near: tuple[float, float] | None = None
-             ) -> tuple[tuple[float, float], list[int]]:
-        """(command (v [m/s], omega [rad/s]), newly covered cells) for this tick.
-
-        ``collisions`` is the robot's collision count so far: a new bump abandons the
-        current move (its cell is avoided for a while) instead of pushing on.  ``near``
-        is the proximity reading: the offset [m] to the nearest other body, if any.
-        """
+    # -- events ----------------------------------------------------------------------
+    def decide(self, event: EventKind, tick: int, x: float, y: float) -> Decision:
+        """The answer to ``event`` of the robot base at simulator tick ``tick``, the robot
+        standing at (x, y) [m]."""
+        elapsed = max(tick - self.last_tick, 0)
+        self.last_tick = tick
+        self.avoid = {c: t - elapsed for c, t in self.avoid.items() if t > elapsed}
+        if self.mode == Mode.WAITING:
+            self.waited += elapsed
         newly: list[int] = []
-        self.near = near
-        bumped = collisions > self.bumps
-        self.bumps = collisions
-        if bumped and self.follower is not None:
+        if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
             self._abandon_move()
-            self.resume = None
-            return (0.0, 0.0), newly
-        self.avoid = {c: t - 1 for c, t in self.avoid.items() if t > 1}
-        if self.state.cell < 0:
-            self.state.cell = self.world.cell_of(x, y)
-            if self.state.cell < 0:
-                self.mode = "lost"
-                return (0.0, 0.0), newly
-            newly += self._cover(self.state.cell)
-        if self.target >= 0 and self.target != self.state.cell and \
-                self.target in self.blocked_cells(avoided=False):
-            # A peer with priority started towards the same place in the same tick (it
-            # could not see this move yet): give way, back to the cell we came from.
-            self._retreat()
-        if self.follower is not None:
-            command = self.follower.command(x, y, theta, v, omega)
-            if not self.follower.done and command[0] > 0 and self._peer_ahead(theta):
-                self.mode = "yielding"
-                self.no_progress += 1
-                if self.no_progress > self.stuck_ticks:
-                    self._abandon_move()
-                return (0.0, command[1] if abs(v) < 1e-6 else 0.0), newly
-            if not self.follower.done:
-                tx, ty = self.follower.waypoints[-1]
-                dist = float(np.hypot(tx - x, ty - y))
-                turning = abs(omega) > 1e-3 and abs(v) < 1e-3
-                if dist < self.last_distance - 1e-4 or turning:
-                    self.last_distance = min(dist, self.last_distance)
-                    self.no_progress = 0
-                else:
-                    self.no_progress += 1
-                if self.no_progress > self.stuck_ticks:
-                    self._abandon_move()
-                    return (0.0, 0.0), newly
-                self.mode = "moving" if self.target >= 0 else "completing"
-                return command, newly
+            if event == EventKind.BUMPED:
+                self.resume = None
+        elif event == EventKind.DONE and self.driving:
+            self.driving = False
             if self.target >= 0:
                 newly += self._arrive()
                 self.resume = None
             else:
-                self.follower = None
                 self.resume = self.pending_resume
+        elif self.driving:
+            # News while a route is out: the base goes on with it.
+            return Decision(np.zeros((0, 2)), 0, newly, append=True)
+        if self.state.cell < 0:
+            self.state.cell = self.world.cell_of(x, y)
+            if self.state.cell < 0:
+                self.mode = Mode.LOST
+                return self._hold(0, newly)
+            newly += self._cover(self.state.cell)
+        return self._next(x, y, newly)
+
+    def _next(self, x: float, y: float, newly: list[int]) -> Decision:
         if not self.route:
             self.route = self._plan()
         if not self.route and not self.targets().any() and self.visits:
             points = self._next_visit(x, y)
             if points is not None:
-                self._follow(points, -1)
-                self.mode = "completing"
-                return self.follower.command(x, y, theta, v, omega), newly
-            self.waited += 1
+                self.mode = Mode.COMPLETING
+                return self._follow(points, -1, newly)
+            self.mode = Mode.WAITING
             if self.waited > self.patience_ticks:  # a peer parks by the last points
                 self.tried.append(self.visits.pop(0)[:2].copy())
                 self.waited = 0
+            return self._hold(WAIT_WAKE_TICKS, newly)
         if not self.route and not self.targets().any() and not self.visits:
             self.route = self._parking_route()
         if not self.route:
-            self.mode = "waiting" if self.targets().any() else "idle"
-            return (0.0, 0.0), newly
+            self.mode = Mode.WAITING if self.targets().any() else Mode.IDLE
+            return self._hold(WAIT_WAKE_TICKS if self.mode == Mode.WAITING else IDLE_WAKE_TICKS,
+                              newly)
         nxt = self.route[0]
         if nxt in self.blocked_cells():
-            self.waited += 1
-            self.mode = "waiting"
+            self.mode = Mode.WAITING
             if self.waited > self.patience_ticks:
                 self.route = []
                 self.waited = 0
                 self.avoid[nxt] = self.patience_ticks
-            return (0.0, 0.0), newly
+            return self._hold(WAIT_WAKE_TICKS, newly)
         self.waited = 0
         self.route.pop(0)
-        self._start_move(nxt)
-        self.mode = "moving"
-        return self.follower.command(x, y, theta, v, omega), newly
+        self.mode = Mode.MOVING
+        return self._follow(self.world.route_xy([self.state.cell, nxt], straighten=False), nxt,
+                            newly)
 
     def _abandon_move(self) -> None:
-        """Stuck (e.g. a body in the way): give up this move, avoid its cell a while."""
+        """The base gave the move up (e.g. a body in the way): avoid its cell a while."""
         if self.target >= 0:
             self.avoid[self.target] = 10 * self.stuck_ticks
         self.route = []
         self.target = -1
-        self.follower = None
-        self.mode = "stuck"
+        self.driving = False
+        self.mode = Mode.STUCK
 
     @property
     def heading_to(self) -> int:

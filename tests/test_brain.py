@@ -1,4 +1,5 @@
-"""One agent brain against the real simulator: giving way, and a lost body's cells."""
+"""One agent brain with a robot base in the real simulator: peers' claims, routes, and
+a lost body's cells."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from fleet.coverage_book import BODY_GUARD_M, CoverageBook
 from fleet.fleet_world import build_world
 from fleet.footprint import RobotSpec
 from fleet.maps import load_map
+from fleet.robot_base import BaseParams, EventKind, RobotBase
 from fleet.simulator import SimConfig, SimRobot, Simulator
 from robot_agent.brain import AgentBrain
 
@@ -20,36 +22,58 @@ def world():
     return occ, build_world(occ, RobotSpec(0.15), "center")
 
 
-def test_a_move_a_peer_with_priority_claims_goes_back_to_its_cell(world):
-    """Both robots started towards the same place in the same tick: the one without
-    priority gives way and drives back to the anchor it left."""
-    occ, world = world
+def test_no_robot_heads_into_a_place_a_peer_claims_whatever_the_ranks(world):
+    """A peer's cell and the cell it heads for, with their edge neighbours, are not
+    entered, also when the peer has the lower priority (agents are asked one at a time,
+    so whoever claims first keeps the place)."""
+    _, world = world
     grid = world.grid
-    brain = AgentBrain(world, "robot_2", rank=1)
-    brain.assign(list(range(world.n_cells)), 1)
     start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))  # 4 edge neighbours
     x0, y0 = world.anchor_xy(start)
-    sim = Simulator(occ, {"robot_2": SimRobot()}, SimConfig())
-    st = sim.reset(0, {"robot_2": (x0, y0, 0.0)})["robot_2"]
-    for _ in range(200):  # until a move has started
-        command, _ = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions)
-        st = sim.step({"robot_2": command})["robot_2"]
-        if brain.target >= 0 and np.hypot(st.x - x0, st.y - y0) > 0.02:
-            break
-    target = brain.target
-    assert target >= 0 and target != start
-    # robot_1 (priority) heads for the same cell, standing two cells beyond it.
-    brain.peer("robot_1", -1, target, 0)
-    command, _ = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions)
-    assert brain.target == start and brain.heading_to == start  # peers see it give way
-    for _ in range(400):  # back at the anchor it plans anew, away from the claimed cell
-        st = sim.step({"robot_2": command})["robot_2"]
-        command, _ = brain.tick(st.x, st.y, st.theta, st.v, st.omega, st.collisions)
-        if brain.target != start:
-            break
-    assert brain.state.cell == start and brain.target != target
-    assert np.hypot(st.x - x0, st.y - y0) < 0.03
-    assert brain.known_covered[start] and not brain.known_covered[target]
+    free = AgentBrain(world, "robot_1", rank=0)
+    free.assign(list(range(world.n_cells)), 1)
+    first = free.decide(EventKind.WAKE, 0, x0, y0)
+    assert len(first.waypoints) and free.target >= 0 and first.covered == [start]
+    claimed = free.target
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign(list(range(world.n_cells)), 1)
+    brain.peer("robot_2", -1, claimed, 5)  # lower priority, but it claimed the cell first
+    decision = brain.decide(EventKind.WAKE, 0, x0, y0)
+    zone = {claimed, *(int(m) for m in grid.neighbours[claimed, ::2] if m >= 0)}
+    assert brain.target not in zone
+    assert brain.target >= 0 or len(decision.waypoints) == 0
+
+
+def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
+    """The brain answers only the base's events; every route it hands out ends on the
+    anchor of the cell it heads for, and the cell counts as covered when it is done."""
+    occ, world = world
+    grid = world.grid
+    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    x0, y0 = world.anchor_xy(start)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign(list(range(world.n_cells)), 1)
+    sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
+    st = sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"]
+    base = RobotBase(BaseParams())
+    covered, events = [], 0
+    for tick in range(3000):
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind is not None:
+            events += 1
+            if kind == EventKind.DONE and brain.target >= 0:
+                assert np.hypot(*(world.anchor_xy(brain.target) - (st.x, st.y))) < 0.03
+            decision = brain.decide(kind, tick, st.x, st.y)
+            covered += decision.covered
+            base.follow(events, decision.waypoints, tick, decision.wake_ticks, decision.append)
+            command, _ = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                      st.collisions, st.nearest)
+        st = sim.step({"robot_1": command})["robot_1"]
+    assert len(covered) == len(set(covered)) >= 40
+    assert events <= len(covered) + 5  # about one question per cell, not one per tick
+    assert not sim.collisions
+
 
 def test_a_lost_body_blocks_every_anchor_within_two_radii_of_it(world):
     _, world = world

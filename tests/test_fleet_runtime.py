@@ -20,14 +20,16 @@ import numpy as np
 import pytest
 import zenoh
 from checkers import colliding_points, disk_union, reachable_floor, read_csv, to_pixel
-from conftest import SMALL_MAP
+from conftest import BUNDLED_MAP, SMALL_MAP
 from recordings import last_scalar, recording_contents
 
 from fleet import bus
+from fleet.fleet_loop import run_fleet
 from fleet.fleet_scenario import FleetScenario
 from fleet.fleet_world import build_world, spread_start_poses
 from fleet.footprint import RobotSpec
 from fleet.maps import load_map
+from fleet.simulator import SimConfig, SimRobot, Simulator
 from fleet.up import launch, stop_all
 
 VIEW_ENTITIES = ["/world/map", "/world/regions", "/world/coverage", "/metrics/coverage_pct"]
@@ -48,12 +50,12 @@ def check_recording(path: Path, robots: list[str], coverage_pct: float, tol: flo
     return contents
 
 
-def scenario_for(out: Path, k: int = 3) -> FleetScenario:
-    occ = load_map(SMALL_MAP)
+def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP) -> FleetScenario:
+    occ = load_map(map_path)
     world = build_world(occ, RobotSpec(0.15), "center")
     poses = spread_start_poses(world, k)
     return FleetScenario(fleet=f"t{os.getpid()}x{time.monotonic_ns() % 10**6}",
-                         map=str(SMALL_MAP), out=str(out),
+                         map=str(map_path), out=str(out),
                          robots={f"robot_{i + 1}": {"start": list(p)}
                                  for i, p in enumerate(poses)})
 
@@ -162,8 +164,10 @@ def test_killed_agent_hands_its_cells_to_the_others(tmp_path):
     assert no_process_left(str(out / "scenario.json"))
 
 
-GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 1, "type": "cmd", "robot": "robot_1"}',
-           b'{"schema": 9}', json.dumps({"schema": 1, "type": "done", "reason": 3}).encode()]
+GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 2, "type": "route", "robot": "robot_1"}',
+           b'{"schema": 9}', json.dumps({"schema": 2, "type": "done", "reason": 3}).encode(),
+           json.dumps({"schema": 2, "type": "route", "robot": "robot_1", "seq": 1,
+                       "route_id": 1, "waypoints": [[1e12, 0.0]]}).encode()]
 
 
 def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None) -> dict:
@@ -185,18 +189,14 @@ def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None) 
 def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     """Garbage on every key is logged and dropped by every process, and the run ends as
     a clean run of the same scenario does.  The viewer feed joins mid-run (it catches up
-    from the coordinator's history) and sees the garbage too.
-
-    On a quiet machine the two runs are the same tick for tick; under heavy load
-    (two other fleets beside the suite) a one-tick divergence late in the run has been
-    seen, cause not found yet, so the comparison allows small differences."""
+    from the coordinator's history) and sees the garbage too.  The clean run is the
+    same command again: lockstep makes both the same, byte for byte."""
     clean_out, out = tmp_path / "clean", tmp_path / "run"
-    scenario = scenario_for(out, k=2)
+    scenario = scenario_for(out, k=2, map_path=BUNDLED_MAP)  # long enough to join late
     f = scenario.fleet
-    keys = [bus.state_key(f, "robot_1"), bus.cmd_key(f, "robot_1"),
-            bus.intent_key(f, "robot_2"), bus.key(f, "coverage", "delta"),
-            bus.key(f, "coverage", "map"), bus.assign_key(f, "robot_1"),
-            bus.visits_key(f, "robot_2"), bus.key(f, "progress"), bus.key(f, "done"),
+    keys = [*(bus.robot_key(f, "robot_1", kind) for kind in ("route", "event", "state")),
+            bus.robot_key(f, "robot_2", "intent"), bus.key(f, "coverage", "map"),
+            bus.assign_key(f, "robot_1"), bus.key(f, "progress"), bus.key(f, "done"),
             bus.key(f, "sim", "trajectory"), bus.key(f, "sim", "ack")]
     late = tmp_path / "late.rrd"
     viewer: list[subprocess.Popen] = []
@@ -229,10 +229,8 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     run_to_end(clean, clean_out)
     a = json.loads((clean_out / "run.json").read_text())["metrics"]
     b = json.loads((out / "run.json").read_text())["metrics"]
-    assert abs(a["coverage_pct"] - b["coverage_pct"]) <= 1.0
-    assert abs(a["makespan_s"] - b["makespan_s"]) <= 0.1 * a["makespan_s"]
-    same = (clean_out / "trajectories.csv").read_bytes() == (out / "trajectories.csv").read_bytes()
-    print("tick-for-tick identical:", same)
+    assert a == b
+    assert (clean_out / "trajectories.csv").read_bytes() == (out / "trajectories.csv").read_bytes()
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
@@ -269,3 +267,27 @@ def test_bad_scenario_is_a_clean_error(tmp_path, bad):
                            str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "scenario" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 3)],
+                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-3"])
+def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, k):
+    """One loop, one policy: through the bus (one process per part) and in one process,
+    the same scenario gives the same trajectories and makespan, to the tick."""
+    out = tmp_path / "run"
+    scenario = scenario_for(out, k=k, map_path=map_path)
+    run_to_end(scenario, out)
+    record = json.loads((out / "run.json").read_text())
+    bus_rows = read_csv(out / "trajectories.csv")
+
+    occ = load_map(map_path)
+    world = build_world(occ, scenario.robot, scenario.start(scenario.robot_ids[0])[:2])
+    starts = {r: scenario.start(r) for r in scenario.robot_ids}
+    sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in starts}, SimConfig())
+    result = run_fleet(world, sim, starts, seed=scenario.seed)
+    assert result.completed and record["completed"]
+    assert record["metrics"]["makespan_s"] == pytest.approx(result.makespan_s, abs=1e-6)
+    for r in starts:
+        assert bus_rows[r].shape == result.trajectories[r].shape
+        # trajectories.csv keeps 10 um and 1e-6 s
+        assert np.abs(bus_rows[r] - result.trajectories[r]).max() < 2e-5

@@ -1,0 +1,170 @@
+"""The coordinator's policy: one pure class both the zenoh coordinator and the
+in-process loop call (no bus, no clock).
+
+It takes what the coordinator hears (agents' intents with their newly covered cells,
+the simulator's trajectory batches with the robots it lost) and returns its actions
+for each batch as an ``AckMsg``:
+
+1. lost robots: their uncovered cells are re-partitioned among the survivors from
+   where they stand; the floor their body occupies (and what it walls off) is given up;
+   their completion points go to the others;
+2. an idle robot while others still have cells: re-partition what remains;
+3. every cell covered: the floor the paths missed becomes visit points, split among
+   the robots where they stand (``fleet.completion_book``); a robot that runs out gets
+   a share of the points nobody has reached yet;
+4. the end: every completion point done and every robot idle ("complete"), no new
+   coverage for STALL_S with everyone waiting ("stalled"), or the sim-time limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
+from fleet.completion_book import CompletionBook, completion_book
+from fleet.coverage_book import CoverageBook
+from fleet.fleet_world import FleetWorld
+
+REBALANCE_COOLDOWN_S = 5.0  # sim seconds between two re-partitions for idle robots
+STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
+QUIET_MODES = ("idle", "waiting")
+
+
+@dataclass
+class CoordinatorPolicy:
+    """The coordinator's state: coverage book, completion book, what it heard."""
+
+    world: FleetWorld
+    robots: list[str]
+    starts: dict[str, tuple[float, float, float]]
+    method: str = "geodesic"
+    max_sim_s: float = 36_000.0
+    book: CoverageBook = field(init=False)
+    visits: CompletionBook | None = field(init=False, default=None)
+    rows: dict[str, list[tuple[float, float, float, float]]] = field(init=False)
+    intents: dict[str, IntentMsg] = field(init=False)
+    log: list[str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.book = CoverageBook(self.world, self.robots, self.method)
+        self.rows = {r: [] for r in self.robots}
+        self.intents = {}
+        self.log = []
+        self.lost: list[str] = []
+        self.t = 0.0
+        self.completing_t: float | None = None
+        self.last_rebalance = -np.inf
+        self.progress_mark = (0, 0.0)
+        self.repartitions = 0
+        self.book.partition({r: self.world.cell_of(*self.starts[r][:2]) for r in self.robots})
+
+    # -- what the coordinator hears ---------------------------------------------------
+    def on_intent(self, msg: IntentMsg) -> list[int]:
+        """An agent's intent: its mode and newly covered cells; returns the new ones."""
+        if msg.robot not in self.rows or msg.robot in self.lost:
+            return []
+        self.intents[msg.robot] = msg
+        return self.book.merge(msg.covered)
+
+    def positions(self) -> dict[str, int]:
+        """Each alive robot's cell: from its intent, else from its last row."""
+        out = {}
+        for r in self.robots:
+            if r not in self.book.alive:
+                continue
+            cell = self.intents[r].cell if r in self.intents else -1
+            if cell < 0 and self.rows[r]:
+                cell = self.world.cell_of(*self.rows[r][-1][1:3])
+            if cell < 0:
+                cell = self.world.cell_of(*self.starts[r][:2])
+            out[r] = cell
+        return out
+
+    def here(self) -> dict[str, np.ndarray]:
+        """Where each alive robot stands [m] (its last row)."""
+        return {r: np.array(self.rows[r][-1][1:3]) for r in self.robots
+                if r in self.book.alive and self.rows[r]}
+
+    def mode(self, robot: str) -> str:
+        return self.intents[robot].mode if robot in self.intents else "starting"
+
+    def assignments(self) -> dict[str, list[int]]:
+        return {r: self.book.cells_of(r) for r in self.robots if r in self.book.alive}
+
+    def visit_points(self) -> dict[str, list[list[float]]]:
+        return {r: self.visits.points_of(r).tolist() for r in self.robots
+                if r in self.book.alive}
+
+    # -- one decision step ------------------------------------------------------------
+    def on_batch(self, batch: TrajectoryMsg) -> AckMsg:
+        """Take a trajectory batch (the simulator holds its tick until it has the ack)."""
+        for r, rows in batch.rows.items():
+            if r in self.rows and rows:
+                self.rows[r].extend(tuple(row) for row in rows)
+                self.t = max(self.t, rows[-1][0])
+                if self.visits is not None:
+                    self.visits.passed(np.array(rows)[:, 1:3])
+        ack = AckMsg(tick=batch.tick, revision=self.book.revision)
+        self._losses(batch.lost, ack)  # (1)
+        alive = [r for r in self.robots if r in self.book.alive]
+        idle = [r for r in alive if self.mode(r) == "idle" and self.intents[r].visits == 0]
+        cooled = self.t - self.last_rebalance >= REBALANCE_COOLDOWN_S
+        if idle and cooled and self.completing_t is None and \
+                self.book.rebalance_if_idle(self.positions()):  # (2)
+            self.last_rebalance = self.t
+            self.repartitions += 1
+            ack.assignments = self.assignments()
+            self.log.append(f"t={self.t:.1f} rebalanced for {', '.join(idle)}")
+        if idle and cooled and self.completing_t is not None and \
+                self.visits.reshare_if_idle(self.world, self.here(), idle):  # (3)
+            self.last_rebalance = self.t
+            ack.visits = self.visit_points()
+            self.log.append(f"t={self.t:.1f} completion points re-shared for {', '.join(idle)}")
+        if self.book.complete and self.completing_t is None:
+            self.completing_t = self.t
+            self.visits = completion_book(self.world, self.rows, alive)
+            ack.visits = self.visit_points()
+            self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
+                            "completion points")
+        ack.revision = self.book.revision
+        ack.end = self._end(alive)  # (4)
+        return ack
+
+    def _losses(self, lost: list[str], ack: AckMsg) -> None:
+        for r in lost:
+            if r not in self.book.alive:
+                continue
+            self.lost.append(r)
+            body_xy = tuple(self.rows[r][-1][1:3]) if self.rows[r] else self.starts[r][:2]
+            body = [self.positions().get(r, -1)]
+            if r in self.intents:
+                body += [self.intents[r].cell, *self.intents[r].next]
+            self.book.robot_lost(r, {o: c for o, c in self.positions().items() if o != r},
+                                 body, body_xy)
+            self.repartitions += 1
+            ack.lost[r] = (float(body_xy[0]), float(body_xy[1]))
+            ack.assignments = self.assignments()
+            self.log.append(f"t={self.t:.1f} {r} lost: its cells go to the others")
+            if self.visits is not None and self.visits.robot_lost(r, self.world, self.here()):
+                ack.visits = self.visit_points()
+
+    def _end(self, alive: list[str]) -> str:
+        if not alive:
+            return "every robot lost"
+        if self.completing_t is not None and self.t > self.completing_t and all(
+                r in self.intents and self.intents[r].visits == 0
+                and self.intents[r].mode in QUIET_MODES for r in alive):
+            return "complete"
+        covered = int(self.book.covered.sum())
+        if covered != self.progress_mark[0]:
+            self.progress_mark = (covered, self.t)
+        elif self.completing_t is None and self.t - self.progress_mark[1] > STALL_S and all(
+                self.mode(r) in QUIET_MODES for r in alive):
+            self.log.append(f"t={self.t:.1f} no new coverage for {STALL_S:.0f} s: "
+                            f"{self.world.n_cells - covered} cells unreachable")
+            return "stalled"
+        if self.t >= self.max_sim_s:
+            return "time limit"
+        return ""

@@ -1,0 +1,193 @@
+"""Event-driven lockstep: the simulator with one robot base per robot, advanced tick by
+tick, stopping only where an agent or the coordinator must answer (pure, no I/O).
+
+The same loop runs in the simulator process (agents and coordinator on the bus) and in
+one process (``fleet.fleet_loop``: brains and policy called directly), so both give the
+same run to the tick.  One tick, as a recipe:
+
+1. record every robot's row (t, x, y, theta);
+2. at a batch boundary (every ``batch_ticks``), hand the coordinator the batch and apply
+   its ack: lost robots stop, robots whose work changed and who stand still get a
+   ``news`` event;
+3. run every base's controller; collect the events due (route done, blocked, stuck,
+   bumped, a hold that ran out, news);
+4. ask the agents concerned one at a time in robot order; in lockstep wait for each
+   answer and give the route to the base at once, so that it drives on in this tick
+   (paced runs apply answers when they arrive);
+5. step the simulator.
+
+Each event carries the barrier (``seen``: answers had per robot, ``acked``: last ack
+applied; see ``fleet.bus``), so an agent acting on it knows exactly what the loop knew.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from fleet.bus import AckMsg, EventMsg, RouteMsg, TrajectoryMsg
+from fleet.controller import ControllerParams
+from fleet.robot_base import BaseParams, EventKind, RobotBase
+from fleet.simulator import Simulator
+
+TRAJECTORY_BATCH_TICKS = 20  # the coordinator acts every 1 s of sim time
+RETRY_TICKS = 20  # an agent that did not answer in time is asked again this much later
+
+
+class AgentPort(Protocol):
+    """Where the loop's questions to agents go."""
+
+    def ask(self, event: EventMsg) -> None: ...
+
+    def answer(self, event: EventMsg) -> RouteMsg | None:
+        """The answer to ``event`` (lockstep: waits for it); None if none came."""
+
+    def arrived(self) -> list[RouteMsg]:
+        """Answers that came in since the last call (paced runs)."""
+
+    def gone(self) -> list[str]:
+        """Robots whose agents have gone since the last call."""
+
+
+class CoordinatorPort(Protocol):
+    def batch(self, msg: TrajectoryMsg) -> AckMsg | None:
+        """The coordinator's ack of a batch (waits for it); None if none came."""
+
+
+class FleetStepper:
+    """The simulator and the robot bases; the loop's state between ticks."""
+
+    def __init__(self, sim: Simulator, starts: dict[str, tuple[float, float, float]],
+                 seed: int = 0, batch_ticks: int = TRAJECTORY_BATCH_TICKS) -> None:
+        self.sim = sim
+        self.robots = sorted(starts)
+        self.batch_ticks = batch_ticks
+        self.states = sim.reset(seed, starts)
+        self.bases = {r: RobotBase(BaseParams(
+            ControllerParams(limits=sim.robots[r].limits, dt_s=sim.config.dt_s),
+            radius_m=sim.robots[r].radius_m)) for r in self.robots}
+        self.tick = 0
+        self.asked = dict.fromkeys(self.robots, 0)  # events sent per robot
+        self.seen = dict.fromkeys(self.robots, 0)  # answers had per robot
+        self.acked = -1
+        self.lost: set[str] = set()
+        self.news: set[str] = set()
+        self.carry: dict[str, EventKind] = {}  # found right after an answer: next tick
+        self.commands: dict[str, tuple[float, float]] = {}
+        self.rows: dict[str, list[tuple[float, float, float, float]]] = {r: [] for r in
+                                                                          self.robots}
+
+    @property
+    def batch_due(self) -> bool:
+        return self.tick % self.batch_ticks == 0
+
+    def record(self) -> None:
+        for r in self.robots:
+            st = self.states[r]
+            self.rows[r].append((st.t, st.x, st.y, st.theta))
+
+    def take_batch(self, final: bool = False) -> TrajectoryMsg:
+        msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=dict(self.seen),
+                            lost=sorted(self.lost))
+        self.rows = {r: [] for r in self.robots}
+        return msg
+
+    def apply_ack(self, ack: AckMsg) -> None:
+        self.acked = max(self.acked, ack.tick)
+        self.news |= set(ack.assignments) | set(ack.visits)
+        for r in ack.lost:
+            self.mark_lost(r)
+
+    def mark_lost(self, robot: str) -> None:
+        if robot in self.bases:
+            self.lost.add(robot)
+            self.bases[robot].cancel()  # the body stops where it is
+
+    def due(self) -> list[tuple[str, EventKind]]:
+        """Run every base's controller for this tick; the events due, in robot order."""
+        out = []
+        for r in self.robots:
+            st = self.states[r]
+            if not st.alive:
+                self.mark_lost(r)
+            if r in self.lost:
+                self.commands[r] = (0.0, 0.0)
+                continue
+            base = self.bases[r]
+            command, kind = base.control(self.tick, st.x, st.y, st.theta, st.v, st.omega,
+                                         st.collisions, st.nearest)
+            kind = self.carry.pop(r, None) or kind
+            if kind is None and r in self.news and base.follower is None:
+                kind = EventKind.NEWS
+            self.commands[r] = command
+            if kind is not None:
+                out.append((r, kind))
+        self.news.clear()
+        return out
+
+    def event(self, robot: str, kind: EventKind) -> EventMsg:
+        st = self.states[robot]
+        self.asked[robot] += 1
+        return EventMsg(robot=robot, seq=self.asked[robot], tick=self.tick, t=st.t, kind=kind,
+                        route_id=self.bases[robot].route_id, x=st.x, y=st.y, theta=st.theta,
+                        seen=dict(self.seen), acked=self.acked)
+
+    def take(self, route: RouteMsg, now: bool) -> None:
+        """Give an agent's answer to its base; ``now``: within the tick it was asked in,
+        so the base drives on at once."""
+        r = route.robot
+        if r not in self.bases or r in self.lost:
+            return
+        self.seen[r] = max(self.seen[r], route.seq)
+        base = self.bases[r]
+        base.follow(route.route_id, np.array(route.waypoints, dtype=float), self.tick,
+                    route.wake_ticks, route.append)
+        if now:
+            st = self.states[r]
+            self.commands[r], kind = base.control(self.tick, st.x, st.y, st.theta, st.v,
+                                                  st.omega, st.collisions, st.nearest)
+            if kind is not None:
+                self.carry[r] = kind
+
+    def no_answer(self, robot: str) -> None:
+        """The agent did not answer: the robot stands still and is asked again later."""
+        self.bases[robot].follow(self.bases[robot].route_id, np.zeros((0, 2)), self.tick,
+                                 RETRY_TICKS)
+
+    def step(self) -> None:
+        self.states = self.sim.step(self.commands)
+        self.tick += 1
+
+
+def run_lockstep(stepper: FleetStepper, agents: AgentPort, coordinator: CoordinatorPort,
+                 lockstep: bool, stopped: Callable[[], bool],
+                 after_tick: Callable[[FleetStepper], None] | None = None) -> str:
+    """Run the loop until the coordinator ends the run (its reason) or ``stopped()``."""
+    while not stopped():
+        stepper.record()  # (1)
+        if stepper.batch_due:  # (2)
+            ack = coordinator.batch(stepper.take_batch())
+            if ack is not None:
+                stepper.apply_ack(ack)
+                if ack.end:
+                    return ack.end
+        for r in agents.gone():
+            stepper.mark_lost(r)
+        if not lockstep:
+            for route in agents.arrived():
+                stepper.take(route, now=False)
+        for r, kind in stepper.due():  # (3)
+            event = stepper.event(r, kind)
+            agents.ask(event)  # (4)
+            if lockstep:
+                route = agents.answer(event)
+                if route is not None:
+                    stepper.take(route, now=True)
+                elif r not in stepper.lost:
+                    stepper.no_answer(r)
+        stepper.step()  # (5)
+        if after_tick is not None:
+            after_tick(stepper)
+    return "stopped"

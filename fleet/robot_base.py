@@ -1,0 +1,157 @@
+"""The robot base: what moves.  It follows routes and reports events (pure, no I/O).
+
+This is one side of the robot interface (``docs/robot-interface.md``): an agent (the
+planner) sends a route, waypoints in the map frame [m] with an id, and may cancel it;
+the base follows it with the point-and-go controller (``fleet.controller``) and its own
+safety, and reports what happened:
+
+* ``DONE``: the last waypoint of the route is reached (within the controller's 2 cm);
+* ``BLOCKED``: a body ahead (+-60 degrees, its surface closer than the guard plus the
+  robot's braking distance) has held the robot for longer than ``stuck_ticks``; the
+  route is dropped;
+* ``STUCK``: no progress along the route (towards its current waypoint) for
+  ``stuck_ticks``; the route is dropped;
+* ``BUMPED``: the robot touched something while following a route; the route is dropped;
+* ``WAKE``: the base has no route and the hold the agent asked for (``wake_ticks``) is
+  over, or it has just started.
+
+While a body is ahead the base does not drive on (it may finish a turn in place), so
+a robot never pushes into a peer or a person whatever its planner says.  Simulated
+bases run inside the simulator process, one per robot, at the simulator's tick; a
+driver for a real robot implements the same contract on its own controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from fleet.controller import ControllerParams, WaypointFollower
+
+GUARD_M = 0.06  # free space kept in front of a robot towards another body [m]
+
+
+class EventKind(StrEnum):
+    """Why a base asks its agent for a decision."""
+
+    DONE = "done"
+    BLOCKED = "blocked"
+    STUCK = "stuck"
+    BUMPED = "bumped"
+    WAKE = "wake"
+    NEWS = "news"  # the coordinator changed this robot's work (lockstep runs only)
+
+
+@dataclass(frozen=True)
+class BaseParams:
+    """Robot base settings.
+
+    Attributes:
+        controller: the point-and-go controller's settings.
+        radius_m: the robot's radius [m].
+        guard_m: free space kept between the robot and a body ahead, on top of the
+            braking distance from the current speed [m].
+        stuck_ticks: ticks without progress (or held by a body) before a route is dropped.
+    """
+
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    radius_m: float = 0.15
+    guard_m: float = GUARD_M
+    stuck_ticks: int = 60
+
+
+@dataclass
+class RobotBase:
+    """One robot's route follower with proximity stop, bump and stuck handling."""
+
+    params: BaseParams = field(default_factory=BaseParams)
+    route_id: int = -1
+    follower: WaypointFollower | None = None
+    wake_tick: int | None = 0  # tick at which a robot without route asks again; None: never
+    bumps: int = 0
+    no_progress: int = 0
+    last_distance: float = math.inf
+    last_index: int = 0
+
+    def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
+               append: bool = False) -> None:
+        """Take a route (N, 2) [m]; with no waypoints, stand still and ask again after
+        ``wake_ticks`` (0: only when something happens).  ``append`` extends the route
+        being followed instead of replacing it."""
+        points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        self.route_id = route_id
+        if append and self.follower is not None and not self.follower.done and len(points):
+            self.follower.waypoints = np.vstack([self.follower.waypoints, points])
+            return
+        self.no_progress = 0
+        self.last_distance = math.inf
+        self.last_index = 0
+        if len(points):
+            self.follower = WaypointFollower(points, self.params.controller)
+            self.wake_tick = None
+        else:
+            self.follower = None
+            self.wake_tick = tick + wake_ticks if wake_ticks > 0 else None
+
+    def cancel(self) -> None:
+        """Drop the route and stand still until told otherwise."""
+        self.follower = None
+        self.wake_tick = None
+
+    def _body_ahead(self, theta: float, v: float, near: tuple[float, float] | None) -> bool:
+        """A body's surface (``near``: offset [m] from the robot's centre) within +-60
+        degrees ahead and closer than the guard plus what the robot needs to stop."""
+        if near is None:
+            return False
+        p = self.params
+        limits = p.controller.limits
+        braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * p.controller.dt_s
+        dx, dy = near
+        return bool(math.hypot(dx, dy) < p.radius_m + p.guard_m + braking
+                    and math.cos(math.atan2(dy, dx) - theta) > 0.5)
+
+    def _drop(self, kind: EventKind) -> tuple[tuple[float, float], EventKind]:
+        self.cancel()
+        return (0.0, 0.0), kind
+
+    def control(self, tick: int, x: float, y: float, theta: float, v: float, omega: float,
+                collisions: int, near: tuple[float, float] | None
+                ) -> tuple[tuple[float, float], EventKind | None]:
+        """(command (v [m/s], omega [rad/s]), event or None) for this tick's state.
+
+        ``collisions`` is the robot's contact count so far, ``near`` the offset [m] to the
+        nearest other body (None when nothing is in proximity range)."""
+        bumped = collisions > self.bumps
+        self.bumps = collisions
+        if self.follower is None:
+            if self.wake_tick is not None and tick >= self.wake_tick:
+                self.wake_tick = None
+                return (0.0, 0.0), EventKind.WAKE
+            return (0.0, 0.0), None
+        if bumped:
+            return self._drop(EventKind.BUMPED)
+        command = self.follower.command(x, y, theta, v, omega)
+        if self.follower.done:
+            return self._drop(EventKind.DONE)
+        if command[0] > 0 and self._body_ahead(theta, v, near):
+            self.no_progress += 1
+            if self.no_progress > self.params.stuck_ticks:
+                return self._drop(EventKind.BLOCKED)
+            return (0.0, command[1] if abs(v) < 1e-6 else 0.0), None
+        index = self.follower.index
+        tx, ty = self.follower.waypoints[index]
+        dist = math.hypot(tx - x, ty - y)
+        turning = abs(omega) > 1e-3 and abs(v) < 1e-3
+        if index != self.last_index:
+            self.last_index, self.last_distance = index, math.inf
+        if dist < self.last_distance - 1e-4 or turning:
+            self.last_distance = min(dist, self.last_distance)
+            self.no_progress = 0
+        else:
+            self.no_progress += 1
+        if self.no_progress > self.params.stuck_ticks:
+            return self._drop(EventKind.STUCK)
+        return command, None

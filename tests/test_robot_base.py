@@ -1,0 +1,112 @@
+"""The robot base in the real simulator: routes, events, the proximity stop, bumps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from checkers import colliding_points, to_pixel
+from conftest import write_map
+
+from fleet.maps import load_map
+from fleet.robot_base import BaseParams, EventKind, RobotBase
+from fleet.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
+
+
+@pytest.fixture
+def room(tmp_path):
+    grey = np.zeros((84, 124), dtype=np.uint8)
+    grey[2:82, 2:122] = 254  # a 6 x 4 m room, 5 cm pixels
+    return load_map(write_map(tmp_path, grey))
+
+
+def drive(sim: Simulator, bases: dict[str, RobotBase], ticks: int):
+    """Run the bases for ``ticks``; (tick, robot, event) of every event."""
+    events = []
+    states = sim.snapshot()
+    for tick in range(ticks):
+        commands = {}
+        for r, base in bases.items():
+            st = states[r]
+            commands[r], kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                             st.collisions, st.nearest)
+            if kind is not None:
+                events.append((tick, r, kind))
+        states = sim.step(commands)
+    return events, states
+
+
+def test_a_route_is_followed_to_its_end_and_reported_done_once(room):
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase()
+    route = np.array([[2.0, 1.0], [3.0, 1.0], [3.0, 2.5], [1.5, 2.5]])
+    base.follow(1, route, tick=0)
+    events, states = drive(sim, {"a": base}, 600)
+    assert [k for _, _, k in events] == [EventKind.DONE]
+    assert np.hypot(states["a"].x - 1.5, states["a"].y - 2.5) <= 0.02
+    assert abs(states["a"].v) < 1e-9 and not sim.collisions
+    # 5 m of path (16.7 s at full speed), three quarter turns, four stops.
+    assert 16.7 / 0.05 < events[0][0] < 24.0 / 0.05
+
+
+def test_appending_extends_the_route_without_a_stop(room):
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(1, np.array([[2.0, 1.0]]), tick=0)
+    states = sim.snapshot()
+    speeds = []
+    for tick in range(200):
+        st = states["a"]
+        if tick == 20:
+            base.follow(1, np.array([[4.0, 1.0]]), tick, append=True)
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        assert kind is None or st.x > 3.9
+        states = sim.step({"a": command})
+        speeds.append(states["a"].v)
+    passing = [v for v, t in zip(speeds, range(200), strict=True) if 40 < t < 100]
+    assert min(passing) > 0.25  # drove through the first route's end at speed
+
+
+def test_a_hold_wakes_the_agent_after_the_ticks_it_asked_for(room):
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase()
+    events, _ = drive(sim, {"a": base}, 1)
+    assert events == [(0, "a", EventKind.WAKE)]  # a new base asks for work at once
+    base.follow(0, np.zeros((0, 2)), tick=3, wake_ticks=7)
+    events, _ = drive(sim, {"a": base}, 30)
+    assert events == [(10, "a", EventKind.WAKE)]
+    base.follow(0, np.zeros((0, 2)), tick=0, wake_ticks=0)
+    assert drive(sim, {"a": base}, 30)[0] == []  # 0: only news wakes it
+
+
+def test_a_body_ahead_stops_the_robot_and_blocks_the_route(room):
+    """A person steps into the robot's way: the base stops short of it, never touching
+    it, and after stuck_ticks drops the route and says blocked."""
+    person = MovingObstacle(0.2, ((2.5, 1.0),), appear_s=1.0)
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=(person,)))
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase(BaseParams(stuck_ticks=40))
+    base.follow(1, np.array([[4.5, 1.0]]), tick=0)
+    events, states = drive(sim, {"a": base}, 300)
+    assert [k for _, _, k in events] == [EventKind.BLOCKED]
+    assert not sim.collisions
+    gap = 2.5 - states["a"].x - 0.2 - 0.15
+    assert 0.0 < gap < 0.15 + 0.06 + 0.05  # stopped within two radii and the guard of it
+    assert base.follower is None
+
+
+def test_a_bump_drops_the_route(room):
+    """A route into the wall (the planner's mistake): contact stops the robot and the
+    base reports the bump instead of pushing on."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, np.pi)})
+    base = RobotBase()
+    base.follow(1, np.array([[-1.0, 1.0]]), tick=0)
+    events, states = drive(sim, {"a": base}, 200)
+    assert [k for _, _, k in events] == [EventKind.BUMPED]
+    assert len(sim.collisions) == 1
+    r, c = to_pixel(room, np.array([states["a"].x]), np.array([states["a"].y]))
+    assert not colliding_points(room, r, c, 0.15 / room.resolution_m - 1e-3).any()
