@@ -1,0 +1,1 @@
+"""Offline work: `fleet plan` and `fleet decompose`."""

@@ -1,0 +1,1 @@
+"""Running a fleet: the supervisor (`fleet up`) and the in-process loop."""
