@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from decomposition import METHODS, boundary_length, decompose, spread_cells
-from fleet.floor import coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.plan_run import find_maps
+from fleet.core.floor import coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.offline.plan_run import find_maps
 
 
 def main() -> None:

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.floor import coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.offline_plan import plan_offline, warm_up
-from fleet.plan_run import DEFAULT_MAP
+from fleet.core.floor import coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.offline.offline_plan import plan_offline, warm_up
+from fleet.offline.plan_run import DEFAULT_MAP
 from robot_agent.binn import BinnParams, activity_step, local_activity_step
 from robot_agent.planner import plan_coverage
 

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.floor import prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.lidar import LidarSpec
-from fleet.maps import load_map
-from fleet.plan_run import find_maps
-from fleet.simulator import SimConfig, SimRobot, Simulator
+from fleet.core.floor import prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.offline.plan_run import find_maps
+from fleet.sim.lidar import LidarSpec
+from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 
 
 def spread_starts(map_path: Path, k: int) -> dict[str, tuple[float, float, float]]:

@@ -26,7 +26,7 @@ from checkers import (
     to_pixel,
 )
 
-from fleet.maps import load_map
+from fleet.core.maps import load_map
 
 
 def check_run(run_dir: Path) -> dict:

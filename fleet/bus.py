@@ -21,7 +21,7 @@ Keys (``<f>`` is the fleet name):
 The robot interface (route, event, state) is described for driver writers in
 ``docs/robot-interface.md``.
 
-Event-driven lockstep (``--speed max``, see ``fleet.lockstep``): the simulator runs
+Event-driven lockstep (``--speed max``, see ``fleet.sim.lockstep``): the simulator runs
 the robot bases itself and stops only at a tick where a base has an event; it asks the
 agents concerned one at a time in robot order and waits for each answer.  Every event
 carries ``seen`` (how many answers the simulator has had from each robot so far) and
@@ -39,11 +39,13 @@ what is wrong, so a process can log and drop a bad message and carry on.
 from __future__ import annotations
 
 import json
+import socket
+import threading
 from typing import Annotated, Literal
 
 import msgspec
 
-from fleet.robot_base import EventKind
+from fleet.core.robot_base import EventKind
 
 SCHEMA_VERSION = 2
 
@@ -256,6 +258,42 @@ def decode_sample(sample, expected: type[Message], log) -> Message | None:
     except MessageError as exc:
         log.warning("dropped a message on %s: %s", sample.key_expr, exc)
         return None
+
+
+BARRIER_TIMEOUT_S = 10.0  # how long to wait for the messages a batch or an event counts
+
+
+def publisher(session, key_expr: str, express: bool = True):
+    """A publisher for what must arrive (congestion blocks rather than drops), in order;
+    ``express``: without batching delay."""
+    import zenoh
+
+    return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     express=express)
+
+
+def wait_for_token(session, key_expr: str, deadline_s: float) -> bool:
+    """Wait until a liveliness token on ``key_expr`` exists (history included)."""
+    import zenoh
+
+    seen = threading.Event()
+
+    def on_token(sample):
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.set()
+
+    sub = session.liveliness().declare_subscriber(key_expr, on_token, history=True)
+    try:
+        return seen.wait(deadline_s)
+    finally:
+        sub.undeclare()
+
+
+def free_port() -> int:
+    """A TCP port on loopback that is free now (zenoh cannot report a port-0 listener's)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def session_config(mode: str, listen: list[str] | None = None,

@@ -5,10 +5,9 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -16,18 +15,19 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from decomposition import METHODS
-from fleet.decompose_run import (
+from fleet.core.errors import err, fail, guarded
+from fleet.core.floor import prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import MapError, load_map
+from fleet.offline.decompose_run import (
     decompose_map,
     parse_speeds,
     parse_starts,
     region_rows,
     write_decomposition,
 )
-from fleet.floor import prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import MapError, load_map
-from fleet.offline_plan import warm_up
-from fleet.plan_run import (
+from fleet.offline.offline_plan import warm_up
+from fleet.offline.plan_run import (
     DEFAULT_MAP,
     bench_row,
     find_maps,
@@ -42,23 +42,7 @@ from robot_agent.planner import RULES
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Multi-robot complete-coverage fleet (BINN planner).")
-err = Console(stderr=True)
 out = Console()
-T = TypeVar("T")
-
-
-def fail(message: str) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    raise typer.Exit(2)
-
-
-def guarded(action: Callable[[], T]) -> T:
-    """Run ``action``; bad input becomes a one-line error and exit code 2."""
-    try:
-        return action()
-    except (MapError, ValueError, OSError) as exc:
-        fail(str(exc))
-        raise  # unreachable: fail raises
 
 
 def robot_spec(radius: float, width: float | None) -> RobotSpec:
@@ -230,9 +214,9 @@ def coordinator(
         "tcp/127.0.0.1:7447",
 ) -> None:
     """Run the fleet coordinator (the zenoh router): regions, coverage map, run record."""
-    from fleet.fleet_record import write_fleet_record
-    from fleet.fleet_scenario import load_fleet_scenario
-    from fleet.runtime import run_coordinator
+    from fleet.coordinator.fleet_record import write_fleet_record
+    from fleet.coordinator.process import run_coordinator
+    from fleet.core.fleet_scenario import load_fleet_scenario
 
     _logging()
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
@@ -252,8 +236,8 @@ def sim(
         "tcp/127.0.0.1:7447",
 ) -> None:
     """Run the simulator process: robot states on the sim clock, commands in."""
-    from fleet.fleet_scenario import load_fleet_scenario
-    from fleet.runtime import run_sim
+    from fleet.core.fleet_scenario import load_fleet_scenario
+    from fleet.sim.process import run_sim
 
     _logging()
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
@@ -272,8 +256,8 @@ def view(
         help="Stream to a viewer, e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
 ) -> None:
     """Run the viewer feed: record the fleet from the bus into Rerun."""
-    from fleet.fleet_scenario import load_fleet_scenario
-    from fleet.view_process import run_viewer
+    from fleet.core.fleet_scenario import load_fleet_scenario
+    from fleet.view.view_process import run_viewer
 
     _logging()
     if save is None and grpc is None:
@@ -295,8 +279,8 @@ def replay(
     viewer: Annotated[bool, typer.Option(help="Also show it in a Rerun viewer.")] = False,
 ) -> None:
     """Build the Rerun recording of a saved run from its run record alone."""
-    from fleet.replay import ReplayError, build_recording
-    from fleet.viewer_app import start_viewer, stop_viewer
+    from fleet.view.replay import ReplayError, build_recording
+    from fleet.view.viewer_app import start_viewer, stop_viewer
 
     save = save or run_dir / "recording.rrd"
     viewer_proc = None
@@ -375,11 +359,11 @@ def up(
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     import yaml
 
-    from fleet.fleet_scenario import FleetScenario
-    from fleet.fleet_world import build_world, spread_start_poses
-    from fleet.scenario import sim_config_from_dict
-    from fleet.sim_clock import parse_speed
-    from fleet.up import supervise
+    from fleet.core.fleet_scenario import FleetScenario
+    from fleet.core.fleet_world import build_world, spread_start_poses
+    from fleet.run.up import supervise
+    from fleet.sim.scenario import sim_config_from_dict
+    from fleet.sim.sim_clock import parse_speed
 
     _interrupt_on_signals()
     robot = robot_spec(robot_radius, coverage_width)
@@ -421,7 +405,7 @@ def up(
         guarded(lambda: save.parent.mkdir(parents=True, exist_ok=True))
         view_args += ["--save", str(save.resolve())]
     if viewer:
-        from fleet.viewer_app import start_viewer
+        from fleet.view.viewer_app import start_viewer
 
         viewer_proc, grpc_url, web_url = guarded(start_viewer)
         view_args += ["--grpc", grpc_url]
@@ -440,7 +424,7 @@ def up(
         except KeyboardInterrupt:
             code = 130
     if not view_args and recording and (out_dir / "run.json").exists():
-        from fleet.replay import ReplayError, build_recording
+        from fleet.view.replay import ReplayError, build_recording
 
         try:
             build_recording(out_dir, str(out_dir / "recording.rrd"))
@@ -463,7 +447,7 @@ def up(
         out.print(table)
     out.print(f"run record: {out_dir}")
     if viewer_proc is not None:
-        from fleet.viewer_app import stop_viewer
+        from fleet.view.viewer_app import stop_viewer
 
         if web_url and code != 130:
             err.print(f"web viewer at {web_url}; Ctrl-C to close it")

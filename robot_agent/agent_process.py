@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import queue
 import threading
 import time
@@ -21,10 +22,9 @@ import time
 import zenoh
 
 from fleet import bus
-from fleet.fleet_scenario import FleetScenario
-from fleet.fleet_world import build_world
-from fleet.maps import load_map
-from fleet.runtime import BARRIER_TIMEOUT_S, publisher, wait_for_token
+from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_world import build_world
+from fleet.core.maps import load_map
 from robot_agent.answer import apply_ack, apply_intent, respond
 from robot_agent.brain import AgentBrain
 
@@ -56,21 +56,28 @@ class Inbox:
             self.lock.notify_all()
 
     def apply_until(self, event: bus.EventMsg, stop: threading.Event) -> None:
-        """Wait for what ``event`` counts, then apply it (and nothing newer)."""
+        """Wait for what ``event`` counts, then apply it (and nothing newer).  An event
+        without a barrier (a real robot's driver: no ``seen``, ``acked`` -1) takes
+        everything heard so far."""
         me = self.brain.robot
+        acked = event.acked if event.acked >= 0 else math.inf
+        seen = event.seen
+
+        def limit(robot: str) -> float:
+            return seen.get(robot, 0) if seen else math.inf
 
         def complete() -> bool:
             return stop.is_set() or (self.last_ack >= event.acked and all(
-                self.heard.get(r, 0) >= n for r, n in event.seen.items() if r != me))
+                self.heard.get(r, 0) >= n for r, n in seen.items() if r != me))
 
         with self.lock:
-            if not self.lock.wait_for(complete, timeout=BARRIER_TIMEOUT_S):
+            if not self.lock.wait_for(complete, timeout=bus.BARRIER_TIMEOUT_S):
                 log.warning("%s: tick %d: messages the event counts did not come in %.0f s",
-                            me, event.tick, BARRIER_TIMEOUT_S)
-            due_acks = [a for a in self.acks if a.tick <= event.acked]
-            due = [i for i in self.intents if i.seq <= event.seen.get(i.robot, 0)]
-            self.acks = [a for a in self.acks if a.tick > event.acked]
-            self.intents = [i for i in self.intents if i.seq > event.seen.get(i.robot, 0)]
+                            me, event.tick, bus.BARRIER_TIMEOUT_S)
+            due_acks = [a for a in self.acks if a.tick <= acked]
+            due = [i for i in self.intents if i.seq <= limit(i.robot)]
+            self.acks = [a for a in self.acks if a.tick > acked]
+            self.intents = [i for i in self.intents if i.seq > limit(i.robot)]
         # An ack of tick j takes effect before the intents of tick j (see the class doc).
         items = [((a.tick, 0, 0), a) for a in due_acks] + \
                 [((i.tick, 1, i.seq), i) for i in due]
@@ -94,8 +101,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     inbox = Inbox(brain, ranks)
     events: queue.Queue[bus.EventMsg] = queue.Queue()
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
-        route_pub = publisher(session, bus.robot_key(f, robot, "route"))
-        intent_pub = publisher(session, bus.robot_key(f, robot, "intent"))
+        route_pub = bus.publisher(session, bus.robot_key(f, robot, "route"))
+        intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 
         def on_event(sample) -> None:
             msg = bus.decode_sample(sample, bus.EventMsg, log)
@@ -122,7 +129,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
             session.declare_subscriber(bus.key(f, "done"), on_done),
         ]
-        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
+        if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
             log.error("%s: no coordinator on %s after 60 s", robot, connect)
             return 2
         for reply in session.get(bus.assign_key(f, robot)):

@@ -1,6 +1,6 @@
 """One robot's on-line coverage: the BINN planner over its region, peers as obstacles.
 
-The brain is the agent side of the robot interface (``fleet.robot_base``): it is asked
+The brain is the agent side of the robot interface (``fleet.core.robot_base``): it is asked
 for a decision only when its robot base reports an event (route done, blocked, stuck,
 bumped, a hold that ran out) or the coordinator changed its work, and answers with a
 route (waypoints [m]) or a hold (stand still, ask again after some ticks), the cells it
@@ -23,10 +23,10 @@ from enum import StrEnum
 
 import numpy as np
 
-from fleet.completion_book import REACH_M
-from fleet.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
-from fleet.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
-from fleet.robot_base import EventKind
+from fleet.core.completion import REACH_M
+from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
+from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
+from fleet.core.robot_base import EventKind
 from robot_agent.binn import BinnParams, local_activity_step
 from robot_agent.planner import (
     PlannerState,

@@ -1,9 +1,5 @@
-"""The per-robot agent command line, `robot-agent`.
-
-Today an agent plans its own robot's coverage offline (`robot-agent plan`, the same
-command as `fleet plan`); the agent process that drives a robot over the fleet bus
-joins it with the fleet runtime.
-"""
+"""The per-robot agent command line, `robot-agent run`: one robot's planner on the
+fleet bus (offline plans are `fleet plan`)."""
 
 from __future__ import annotations
 
@@ -13,11 +9,8 @@ from typing import Annotated
 
 import typer
 
-from fleet.cli import plan
-
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="One robot of the coverage fleet.")
-app.command("plan")(plan)
 
 
 @app.command("run")
@@ -32,8 +25,8 @@ def run(
     import signal
     import threading
 
-    from fleet.cli import guarded
-    from fleet.fleet_scenario import load_fleet_scenario
+    from fleet.core.errors import guarded
+    from fleet.core.fleet_scenario import load_fleet_scenario
     from robot_agent.agent_process import run_agent
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")

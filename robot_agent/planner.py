@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from fleet.coverage_grid import CoverageGrid
-from fleet.geometry import shortcut_polyline
+from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.geometry import shortcut_polyline
 from robot_agent.binn import BinnParams, activity_step, external_input, local_step_inplace
 
 RULES = ("zigzag", "yang-luo", "heuristic")

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from fleet.maps import OccupancyMap
+from fleet.core.maps import OccupancyMap
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

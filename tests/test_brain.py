@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
-from fleet.coverage_book import BODY_GUARD_M, CoverageBook
-from fleet.fleet_world import build_world
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.robot_base import BaseParams, EventKind, RobotBase
-from fleet.simulator import SimConfig, SimRobot, Simulator
+from fleet.coordinator.coverage_book import BODY_GUARD_M, CoverageBook
+from fleet.core.fleet_world import build_world
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.core.robot_base import BaseParams, EventKind, RobotBase
+from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 from robot_agent.brain import AgentBrain
 
 

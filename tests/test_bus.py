@@ -23,7 +23,7 @@ from fleet.bus import (
     robot_key,
     robot_of,
 )
-from fleet.robot_base import EventKind
+from fleet.core.robot_base import EventKind
 
 EXAMPLES = [
     StateMsg(robot="robot_1", t=0.6, x=1.5, y=-2.0, theta=0.3, v=0.1, alive=True,

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
-from fleet.completion_book import REACH_M, CompletionBook
-from fleet.fleet_world import build_world
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
+from fleet.coordinator.completion_book import REACH_M, CompletionBook
+from fleet.core.fleet_world import build_world
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
 
 
 @pytest.fixture(scope="module")

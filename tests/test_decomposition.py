@@ -23,9 +23,9 @@ from decomposition import (
     spread_cells,
     start_distances,
 )
-from fleet.floor import coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
+from fleet.core.floor import coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
 
 
 def generated_cells(seed: int, size: int = 40) -> np.ndarray:

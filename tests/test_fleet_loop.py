@@ -7,13 +7,13 @@ import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
-from fleet.completion_book import share_points
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_loop import run_fleet
-from fleet.fleet_world import build_world, spread_start_poses
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.simulator import Fault, SimConfig, SimRobot, Simulator
+from fleet.coordinator.completion_book import share_points
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fleet_world import build_world, spread_start_poses
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.run.fleet_loop import run_fleet
+from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
 
 
 @pytest.fixture(scope="module")

@@ -24,13 +24,13 @@ from conftest import BUNDLED_MAP, SMALL_MAP
 from recordings import last_scalar, recording_contents
 
 from fleet import bus
-from fleet.fleet_loop import run_fleet
-from fleet.fleet_scenario import FleetScenario
-from fleet.fleet_world import build_world, spread_start_poses
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.simulator import SimConfig, SimRobot, Simulator
-from fleet.up import launch, stop_all
+from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_world import build_world, spread_start_poses
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.run.fleet_loop import run_fleet
+from fleet.run.up import launch, stop_all
+from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 
 VIEW_ENTITIES = ["/world/map", "/world/regions", "/world/coverage", "/metrics/coverage_pct"]
 ROBOT_ENTITIES = ["body", "heading", "trail/0"]

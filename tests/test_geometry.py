@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, box
 from shapely.ops import unary_union
 
-from fleet.footprint import blocked_with_border, clearance_margin_px, feasible_centres
-from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
-from fleet.maps import FREE, OCCUPIED, OccupancyMap
+from fleet.core.footprint import blocked_with_border, clearance_margin_px, feasible_centres
+from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
+from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
 
 
 def random_map(seed: int, size: int = 24, density: float = 0.08) -> OccupancyMap:

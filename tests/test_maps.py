@@ -10,7 +10,7 @@ import pytest
 from conftest import BUNDLED_MAP, room, shared_map, write_map
 from PIL import Image
 
-from fleet.maps import FREE, OCCUPIED, UNKNOWN, MapError, classify_pixels, load_map
+from fleet.core.maps import FREE, OCCUPIED, UNKNOWN, MapError, classify_pixels, load_map
 
 
 def test_trinary_thresholds_follow_map_server():

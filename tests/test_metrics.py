@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleet.metrics import (
+from fleet.core.metrics import (
     coverage_metrics,
     overlap_pct,
     path_length,
     swept_mask,
     turns_and_rotation,
 )
-from fleet.run_record import read_trajectories, write_trajectories
-from fleet.trajectory import timed_trajectory
+from fleet.core.run_record import read_trajectories, write_trajectories
+from fleet.core.trajectory import timed_trajectory
 
 
 def test_swept_band_of_a_straight_segment():

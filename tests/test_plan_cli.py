@@ -11,7 +11,7 @@ import pytest
 from checkers import read_csv, recompute
 from conftest import BUNDLED_MAP, SMALL_MAP
 
-from fleet.maps import load_map
+from fleet.core.maps import load_map
 
 
 def run_fleet(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

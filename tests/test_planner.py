@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fleet.floor import coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import FREE, OCCUPIED, OccupancyMap
-from fleet.metrics import path_length, turns_and_rotation
+from fleet.core.floor import coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
+from fleet.core.metrics import path_length, turns_and_rotation
 from robot_agent.binn import BinnParams
 from robot_agent.planner import (
     RULES,

@@ -7,9 +7,9 @@ import pytest
 from checkers import colliding_points, to_pixel
 from conftest import write_map
 
-from fleet.maps import load_map
-from fleet.robot_base import BaseParams, EventKind, RobotBase
-from fleet.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
+from fleet.core.maps import load_map
+from fleet.core.robot_base import BaseParams, EventKind, RobotBase
+from fleet.sim.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
 
 
 @pytest.fixture

@@ -12,10 +12,10 @@ import pytest
 from checkers import recompute
 from conftest import shared_map, shared_map_names
 
-from fleet.floor import prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.plan_run import plan_on_floor
+from fleet.core.floor import prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.offline.plan_run import plan_on_floor
 from robot_agent.planner import RULES
 
 

@@ -11,13 +11,13 @@ from checkers import colliding_points, to_pixel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fleet.controller import ControllerParams, WaypointFollower
-from fleet.kinematics import DriveLimits, integrate_pose, limited_velocity
-from fleet.lidar import LidarSpec
-from fleet.maps import FREE, OCCUPIED, OccupancyMap
-from fleet.scenario import ScenarioError, sim_config_from_dict
-from fleet.sim_clock import SimClock, parse_speed
-from fleet.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
+from fleet.core.controller import ControllerParams, WaypointFollower
+from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
+from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
+from fleet.sim.lidar import LidarSpec
+from fleet.sim.scenario import ScenarioError, sim_config_from_dict
+from fleet.sim.sim_clock import SimClock, parse_speed
+from fleet.sim.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
 
 FAST = DriveLimits(max_speed_mps=1.0, max_turn_rate_rps=3.0, max_accel_mps2=100.0,
                    max_angular_accel_rps2=100.0)

@@ -1,5 +1,5 @@
-"""The live view's layers and recordings, without processes (fleet.view_layers,
-fleet.rerun_view, fleet.replay)."""
+"""The live view's layers and recordings, without processes (fleet.view.view_layers,
+fleet.view.rerun_view, fleet.view.replay)."""
 
 from __future__ import annotations
 
@@ -15,22 +15,22 @@ import pytest
 from conftest import SMALL_MAP
 from recordings import last_scalar, recording_contents
 
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_record import fleet_metrics
-from fleet.fleet_world import build_world
-from fleet.footprint import RobotSpec
-from fleet.maps import load_map
-from fleet.metrics import path_length, turns_and_rotation
-from fleet.rerun_view import FleetView, GridPacer, open_recording
-from fleet.run_record import write_run_json, write_trajectories
-from fleet.view_layers import (
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.coordinator.fleet_record import fleet_metrics
+from fleet.core.fleet_world import build_world
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import load_map
+from fleet.core.metrics import path_length, turns_and_rotation
+from fleet.core.run_record import write_run_json, write_trajectories
+from fleet.view.rerun_view import FleetView, GridPacer, open_recording
+from fleet.view.view_layers import (
     SweepTracker,
     floor_crop,
     pixel_cells,
     polyline_vertices,
     region_labels,
 )
-from fleet.viewer_app import start_viewer, stop_viewer, wait_for_port
+from fleet.view.viewer_app import start_viewer, stop_viewer, wait_for_port
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """The coordinator's floor-completion points: which robot visits which, and which are done.
 
 Once every cell is covered, the floor the robots' paths missed is handed out as visit
-points (``fleet.completion``).  A static split cannot know what each tour will
+points (``fleet.core.completion``).  A static split cannot know what each tour will
 cost (dense points near one robot, scattered ones far from another), so the book is
 re-shared like the cells: when a robot has run out of points while others still hold
 some, the points nobody has reached yet are split again among the robots where they
@@ -16,16 +16,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decomposition import DecompositionError, decompose
-from fleet.completion import choose_visit_points, completion_candidates
-from fleet.coverage_book import distinct_cells
-from fleet.fleet_world import FleetWorld
-from fleet.footprint import coverage_radius_px
-from fleet.metrics import sweep_into
+from fleet.coordinator.coverage_book import distinct_cells
+from fleet.core.completion import REACH_M, choose_visit_points, completion_candidates
+from fleet.core.fleet_world import FleetWorld
+from fleet.core.footprint import coverage_radius_px
+from fleet.core.metrics import sweep_into
 
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
-REACH_M = 0.03  # a robot centre this close to a point has visited it [m]
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
 
 

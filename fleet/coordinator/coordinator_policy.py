@@ -10,7 +10,7 @@ for each batch as an ``AckMsg``:
    their completion points go to the others;
 2. an idle robot while others still have cells: re-partition what remains;
 3. every cell covered: the floor the paths missed becomes visit points, split among
-   the robots where they stand (``fleet.completion_book``); a robot that runs out gets
+   the robots where they stand (``fleet.coordinator.completion_book``); a robot that runs out gets
    a share of the points nobody has reached yet;
 4. the end: every completion point done and every robot idle ("complete"), no new
    coverage for STALL_S with everyone waiting ("stalled"), or the sim-time limit.
@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
-from fleet.completion_book import CompletionBook, completion_book
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_world import FleetWorld
+from fleet.coordinator.completion_book import CompletionBook, completion_book
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fleet_world import FleetWorld
 
 REBALANCE_COOLDOWN_S = 5.0  # sim seconds between two re-partitions for idle robots
 STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck

@@ -16,7 +16,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from decomposition import decompose
-from fleet.fleet_world import FleetWorld
+from fleet.core.fleet_world import FleetWorld
 
 BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and this [m]
 

@@ -1,4 +1,4 @@
-"""The run record of a fleet run (format ``fleet-run/1``, see ``fleet.run_record``)."""
+"""The run record of a fleet run (format ``fleet-run/1``, see ``fleet.core.run_record``)."""
 
 from __future__ import annotations
 
@@ -6,13 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_scenario import FleetScenario
-from fleet.fleet_world import FleetWorld
-from fleet.footprint import coverage_radius_px
-from fleet.metrics import overlap_pct, path_length, swept_mask, turns_and_rotation
-from fleet.render import coverage_picture, save_picture
-from fleet.run_record import write_run_json, write_trajectories
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_world import FleetWorld
+from fleet.core.footprint import coverage_radius_px
+from fleet.core.metrics import overlap_pct, path_length, swept_mask, turns_and_rotation
+from fleet.core.render import coverage_picture, save_picture
+from fleet.core.run_record import write_run_json, write_trajectories
 
 
 def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],

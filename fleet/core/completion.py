@@ -28,8 +28,10 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from fleet.geometry import segment_is_clear
-from fleet.metrics import swept_mask
+from fleet.core.geometry import segment_is_clear
+from fleet.core.metrics import swept_mask
+
+REACH_M = 0.03  # a robot centre this close to a visit point has visited it [m]
 
 
 @numba.njit(cache=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.kinematics import DriveLimits, wrap_angle
+from fleet.core.kinematics import DriveLimits, wrap_angle
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
+from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
 
 # Direction k -> (d_row, d_col) in the block lattice; image rows grow downwards.
 DIRECTIONS = np.array(

@@ -3,7 +3,7 @@
     {"fleet": "f1234", "map": "/abs/map.yaml", "robot_radius_m": 0.15,
      "coverage_width_m": 0.3, "robots": {"robot_1": {"start": [x, y, theta]}, ...},
      "speed": null, "seed": 0, "method": "geodesic", "rule": "zigzag",
-     "max_sim_s": 36000, "sim": {...fleet.scenario...}, "out": "/abs/run/dir"}
+     "max_sim_s": 36000, "sim": {...fleet.sim.scenario...}, "out": "/abs/run/dir"}
 
 ``speed`` null runs the simulator in lockstep as fast as possible, a number paces it
 at that factor of real time.
@@ -15,7 +15,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from fleet.footprint import RobotSpec
+from fleet.core.footprint import RobotSpec
 
 
 @dataclass

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from decomposition import spread_cells
-from fleet.coverage_grid import CoverageGrid
-from fleet.floor import Floor, coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.geometry import shortcut_polyline
-from fleet.maps import MapError, OccupancyMap
+from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.floor import Floor, coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.geometry import shortcut_polyline
+from fleet.core.maps import MapError, OccupancyMap
 
 # Robots plan with this much more clearance than their radius: a point-and-go robot
 # strays a few millimetres off its path, and touching a wall stops it.

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fleet.coverage_grid import CoverageGrid, build_coverage_grid
-from fleet.footprint import (
+from fleet.core.coverage_grid import CoverageGrid, build_coverage_grid
+from fleet.core.footprint import (
     RobotSpec,
     blocked_with_border,
     component_of,
@@ -17,7 +17,7 @@ from fleet.footprint import (
     reachable_floor,
     resolve_start,
 )
-from fleet.maps import OccupancyMap
+from fleet.core.maps import OccupancyMap
 
 # Cells are slightly narrower than the coverage width so that neighbouring lanes overlap
 # a little: a floor pixel exactly w/2 from two lanes would otherwise hinge on rounding.
@@ -43,7 +43,7 @@ class Floor:
         blocked_padded: lattice non-free mask padded by one blocked pixel.
         feasible: bool lattice mask of collision-free robot centres.
         reachable: bool lattice mask of feasible centres connected to the start.
-        floor: bool map mask of the reachable floor (see ``fleet.footprint``).
+        floor: bool map mask of the reachable floor (see ``fleet.core.footprint``).
         start_px: (row, col) start lattice pixel.
         cell_px: coverage cell edge [lattice px].
     """
@@ -72,7 +72,7 @@ class Floor:
 
     @property
     def cover_radius_map_px(self) -> float:
-        """Coverage radius [map px] (w/2 less the tolerance of ``fleet.footprint``)."""
+        """Coverage radius [map px] (w/2 less the tolerance of ``fleet.core.footprint``)."""
         return coverage_radius_px(self.robot.width_m, self.occ.resolution_m)
 
 

@@ -31,7 +31,7 @@ import numba
 import numpy as np
 from scipy import ndimage
 
-from fleet.maps import MapError, OccupancyMap
+from fleet.core.maps import MapError, OccupancyMap
 
 
 @dataclass(frozen=True)

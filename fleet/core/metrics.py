@@ -2,10 +2,10 @@
 
 All of them can be recomputed from the map and a trajectory alone:
 
-* ``coverage_pct``: share of the reachable floor (``fleet.footprint``) swept by the
+* ``coverage_pct``: share of the reachable floor (``fleet.core.footprint``) swept by the
   coverage disk of diameter w along the path: a floor pixel counts as swept when its
   centre lies within the coverage radius (w/2 less 1.5 mm, see
-  ``fleet.footprint.coverage_radius_px``) of the polyline through the trajectory
+  ``fleet.core.footprint.coverage_radius_px``) of the polyline through the trajectory
   points [%].
 * ``cell_coverage_pct``: share of the reachable coverage cells whose anchor the
   robot visited [%].
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from fleet.footprint import coverage_radius_px
+from fleet.core.footprint import coverage_radius_px
 
 TURN_THRESHOLD_RAD = np.deg2rad(1.0)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from fleet.maps import FREE, OCCUPIED, OccupancyMap
+from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
 
 ROBOT_COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189),
                  (255, 127, 14), (23, 190, 207), (227, 119, 194), (140, 86, 75)]

@@ -2,7 +2,7 @@
 
 This is one side of the robot interface (``docs/robot-interface.md``): an agent (the
 planner) sends a route, waypoints in the map frame [m] with an id, and may cancel it;
-the base follows it with the point-and-go controller (``fleet.controller``) and its own
+the base follows it with the point-and-go controller (``fleet.core.controller``) and its own
 safety, and reports what happened:
 
 * ``DONE``: the last waypoint of the route is reached (within the controller's 2 cm);
@@ -29,7 +29,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from fleet.controller import ControllerParams, WaypointFollower
+from fleet.core.controller import ControllerParams, WaypointFollower
 
 GUARD_M = 0.06  # free space kept in front of a robot towards another body [m]
 

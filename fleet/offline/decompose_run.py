@@ -17,11 +17,11 @@ from decomposition import (
     spread_cells,
     start_distances,
 )
-from fleet.coverage_grid import CoverageGrid
-from fleet.floor import Floor, coverage_grid, prepare_floor
-from fleet.footprint import RobotSpec
-from fleet.maps import MapError, load_map
-from fleet.render import regions_picture, save_picture
+from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.floor import Floor, coverage_grid, prepare_floor
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import MapError, load_map
+from fleet.core.render import regions_picture, save_picture
 
 REGIONS_FORMAT = "fleet-regions/1"
 

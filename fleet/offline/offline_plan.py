@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fleet.completion import complete_floor, completion_candidates
-from fleet.coverage_grid import CoverageGrid
-from fleet.floor import Floor, coverage_grid
-from fleet.geometry import pixel_path, segment_is_clear, shortcut_polyline
-from fleet.metrics import coverage_metrics, overlap_pct
-from fleet.trajectory import timed_trajectory
+from fleet.core.completion import complete_floor, completion_candidates
+from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.floor import Floor, coverage_grid
+from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
+from fleet.core.metrics import coverage_metrics, overlap_pct
+from fleet.core.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
 from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
 
@@ -106,9 +106,9 @@ def warm_up() -> None:
 
     Compiled code is cached on disk (numba ``cache=True``); later calls cost milliseconds.
     """
-    from fleet.floor import prepare_floor
-    from fleet.footprint import RobotSpec
-    from fleet.maps import FREE, OCCUPIED, OccupancyMap
+    from fleet.core.floor import prepare_floor
+    from fleet.core.footprint import RobotSpec
+    from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
 
     classes = np.full((24, 30), FREE, dtype=np.int8)
     classes[[0, -1], :] = OCCUPIED

@@ -8,13 +8,19 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.floor import Floor, prepare_floor
-from fleet.footprint import RobotSpec, coverage_radius_px
-from fleet.maps import load_map
-from fleet.metrics import swept_mask
-from fleet.offline_plan import OfflinePlan, plan_metrics, plan_offline, trajectory_of, warm_up
-from fleet.render import coverage_picture, save_picture
-from fleet.run_record import write_run_json, write_trajectories
+from fleet.core.floor import Floor, prepare_floor
+from fleet.core.footprint import RobotSpec, coverage_radius_px
+from fleet.core.maps import load_map
+from fleet.core.metrics import swept_mask
+from fleet.core.render import coverage_picture, save_picture
+from fleet.core.run_record import write_run_json, write_trajectories
+from fleet.offline.offline_plan import (
+    OfflinePlan,
+    plan_metrics,
+    plan_offline,
+    trajectory_of,
+    warm_up,
+)
 from robot_agent.binn import BinnParams
 
 ROBOT_ID = "robot_1"

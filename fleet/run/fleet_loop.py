@@ -1,6 +1,6 @@
 """The fleet in one process: simulator, coordinator policy and agent brains.
 
-It runs the very loop the simulator process runs (``fleet.lockstep.run_lockstep``) with
+It runs the very loop the simulator process runs (``fleet.sim.lockstep.run_lockstep``) with
 the agents and the coordinator called directly instead of over the bus: an agent's
 intent reaches its peers and the coordinator before the next question, as the lockstep
 barrier guarantees on the bus.  So a run here and the same ``fleet up`` run give the
@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.bus import AckMsg, EventMsg, RouteMsg, TrajectoryMsg
-from fleet.coordinator_policy import CoordinatorPolicy
-from fleet.fleet_world import FleetWorld
-from fleet.lockstep import FleetStepper, run_lockstep
-from fleet.simulator import Simulator
+from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.core.fleet_world import FleetWorld
+from fleet.sim.lockstep import FleetStepper, run_lockstep
+from fleet.sim.simulator import Simulator
 from robot_agent.answer import apply_ack, apply_intent, respond
 from robot_agent.brain import AgentBrain
 
@@ -84,7 +84,7 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
     """Cover the world's floor with the simulator's robots; stop when done or at max_sim_s.
 
     Once every cell is covered the floor the paths missed is handed out as visit points
-    (``fleet.completion``), and the run ends when they are done."""
+    (``fleet.core.completion``), and the run ends when they are done."""
     t0 = time.perf_counter()
     robots = sorted(starts)
     policy = CoordinatorPolicy(world, robots, starts, method, max_sim_s)

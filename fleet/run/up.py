@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -19,15 +18,7 @@ import time
 from pathlib import Path
 
 from fleet import bus
-from fleet.fleet_scenario import FleetScenario
-
-
-def free_port() -> int:
-    """A TCP port on loopback that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
+from fleet.core.fleet_scenario import FleetScenario
 
 VIEWER_FINISH_S = 60.0  # after the coordinator is done, the viewer feed logs its backlog
 
@@ -76,7 +67,7 @@ def launch(scenario: FleetScenario, out: Path,
     out.mkdir(parents=True, exist_ok=True)
     scenario_path = out / "scenario.json"
     scenario.save(scenario_path)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
     procs: dict[str, subprocess.Popen] = {}
     try:
         for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args).items():

@@ -1,1 +1,2 @@
-"""The simulator: 2D kinematics, lidar, scenario settings, sim clock, the event-driven lockstep loop and its process."""
+"""The simulator: 2D kinematics, lidar, scenario settings, sim clock, and the
+event-driven lockstep loop."""

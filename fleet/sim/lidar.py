@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from fleet.maps import OccupancyMap
+from fleet.core.maps import OccupancyMap
 
 
 @dataclass(frozen=True)

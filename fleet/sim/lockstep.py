@@ -2,7 +2,7 @@
 tick, stopping only where an agent or the coordinator must answer (pure, no I/O).
 
 The same loop runs in the simulator process (agents and coordinator on the bus) and in
-one process (``fleet.fleet_loop``: brains and policy called directly), so both give the
+one process (``fleet.run.fleet_loop``: brains and policy called directly), so both give the
 same run to the tick.  One tick, as a recipe:
 
 1. record every robot's row (t, x, y, theta);
@@ -28,9 +28,9 @@ from typing import Protocol
 import numpy as np
 
 from fleet.bus import AckMsg, EventMsg, RouteMsg, TrajectoryMsg
-from fleet.controller import ControllerParams
-from fleet.robot_base import BaseParams, EventKind, RobotBase
-from fleet.simulator import Simulator
+from fleet.core.controller import ControllerParams
+from fleet.core.robot_base import BaseParams, EventKind, RobotBase
+from fleet.sim.simulator import Simulator
 
 TRAJECTORY_BATCH_TICKS = 20  # the coordinator acts every 1 s of sim time
 RETRY_TICKS = 20  # an agent that did not answer in time is asked again this much later

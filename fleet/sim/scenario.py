@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from fleet.lidar import LidarSpec
-from fleet.simulator import Fault, MovingObstacle, SimConfig
+from fleet.sim.lidar import LidarSpec
+from fleet.sim.simulator import Fault, MovingObstacle, SimConfig
 
 
 class ScenarioError(ValueError):

@@ -7,14 +7,14 @@ Each step (fixed dt, default 50 ms) does, in this order:
 2. scripted moving obstacles advance along their waypoints (one that would touch a
    robot waits);
 3. robots, in id order, turn their command into a velocity within their limits
-   (``fleet.kinematics``) and move along the exact arc, checked as a chord inflated by
+   (``fleet.core.kinematics``) and move along the exact arc, checked as a chord inflated by
    the arc's sagitta.  A motion that would overlap a wall (pixel squares, outside the
    image included) or another body at its current place is stopped at contact: the
    robot stops there with zero velocity and a collision event is logged.  Bodies
    therefore never overlap and nothing passes through anything;
 4. odometry (optionally noisy), a proximity reading (the offset from the robot's centre
    to the nearest point of the nearest other body, within NEAR_RANGE_M, as a range
-   sensor sees it) and lidar scans (``fleet.lidar``) are taken.
+   sensor sees it) and lidar scans (``fleet.sim.lidar``) are taken.
 
 All randomness comes from the generator made in ``reset(seed)``: the same seed, starts
 and commands give the same states at every step.
@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from fleet.footprint import blocked_with_border
-from fleet.geometry import segment_is_clear
-from fleet.kinematics import DriveLimits, integrate_pose, limited_velocity
-from fleet.lidar import LidarSpec, scan
-from fleet.maps import OccupancyMap
+from fleet.core.footprint import blocked_with_border
+from fleet.core.geometry import segment_is_clear
+from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
+from fleet.core.maps import OccupancyMap
+from fleet.sim.lidar import LidarSpec, scan
 
 CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
 NEAR_RANGE_M = 1.0  # robots sense the nearest other body within this range (proximity)

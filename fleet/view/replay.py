@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.coverage_book import CoverageBook
-from fleet.fleet_world import FleetWorld, build_world
-from fleet.footprint import RobotSpec
-from fleet.maps import MapError, load_map
-from fleet.rerun_view import FleetView, open_recording
-from fleet.run_record import RUN_FORMAT, read_trajectories
-from fleet.view_layers import SweepTracker
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fleet_world import FleetWorld, build_world
+from fleet.core.footprint import RobotSpec
+from fleet.core.maps import MapError, load_map
+from fleet.core.run_record import RUN_FORMAT, read_trajectories
+from fleet.view.rerun_view import FleetView, open_recording
+from fleet.view.view_layers import SweepTracker
 
 STEP_S = 1.0  # robots and metrics every sim second
 MAX_GRID_FRAMES = 200  # coverage images per recording, at most

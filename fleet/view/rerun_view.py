@@ -13,7 +13,7 @@ One recording per run, on the ``sim`` timeline (sim seconds):
     metrics/<name>/<id>           path_length_m, turns, overlap_pct per robot
 
 The 2D space is the floor's crop of the map image (x = column, y = row, map px).
-``FleetView`` only logs; what to log comes from ``fleet.view_layers``.  The grid
+``FleetView`` only logs; what to log comes from ``fleet.view.view_layers``.  The grid
 layers are the expensive ones: callers send them at a bounded rate (``GridPacer``).
 """
 
@@ -26,8 +26,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from fleet.fleet_world import FleetWorld
-from fleet.view_layers import (
+from fleet.core.fleet_world import FleetWorld
+from fleet.view.view_layers import (
     Crop,
     SweepTracker,
     floor_crop,

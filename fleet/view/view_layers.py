@@ -1,6 +1,6 @@
 """What the live view shows, computed from the map, the world and trajectory rows.
 
-Pure functions and one incremental tracker over numpy arrays; ``fleet.rerun_view``
+Pure functions and one incremental tracker over numpy arrays; ``fleet.view.rerun_view``
 turns them into Rerun entities.  The view's 2D space is the map image: x = column,
 y = row in map pixels (continuous, a pixel centre at +0.5), cropped to the floor's
 bounding box so that big maps stay cheap to log.
@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.fleet_world import FleetWorld
-from fleet.footprint import coverage_radius_px
-from fleet.maps import FREE, OCCUPIED
-from fleet.metrics import TURN_THRESHOLD_RAD, sweep_into
-from fleet.render import ROBOT_COLOURS
+from fleet.core.fleet_world import FleetWorld
+from fleet.core.footprint import coverage_radius_px
+from fleet.core.maps import FREE, OCCUPIED
+from fleet.core.metrics import TURN_THRESHOLD_RAD, sweep_into
+from fleet.core.render import ROBOT_COLOURS
 
 CROP_MARGIN_PX = 4
 
@@ -111,7 +111,7 @@ def heading_vectors(theta: np.ndarray, length_px: float) -> np.ndarray:
 
 @dataclass
 class RobotTally:
-    """Running metrics of one robot, equal to ``fleet.fleet_record.fleet_metrics``'s."""
+    """Running metrics of one robot, equal to ``fleet.coordinator.fleet_record.fleet_metrics``'s."""
 
     path_length_m: float = 0.0
     turns: int = 0

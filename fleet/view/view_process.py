@@ -20,12 +20,11 @@ import numpy as np
 import zenoh
 
 from fleet import bus
-from fleet.fleet_scenario import FleetScenario
-from fleet.fleet_world import build_world
-from fleet.maps import load_map
-from fleet.rerun_view import FleetView, GridPacer, open_recording
-from fleet.runtime import wait_for_token
-from fleet.view_layers import SweepTracker
+from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_world import build_world
+from fleet.core.maps import load_map
+from fleet.view.rerun_view import FleetView, GridPacer, open_recording
+from fleet.view.view_layers import SweepTracker
 
 log = logging.getLogger("fleet.view")
 METRICS_EVERY_S = 2.0  # time-series points per sim second: enough for runs of minutes
@@ -69,7 +68,7 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
                                            queued(bus.IntentMsg)),
                 session.declare_subscriber(bus.key(f, "done"), queued(bus.DoneMsg))]
         token = session.liveliness().declare_token(bus.alive_key(f, "viewer"))
-        if not wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
+        if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):
             log.error("no coordinator on %s after 60 s", connect)
             return 2
         for r in robots:  # the first regions, in case their publication came before us

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from urllib.parse import quote
 
-from fleet.up import free_port
+from fleet.bus import free_port
 
 VIEWER_START_S = 20.0
 
