@@ -24,7 +24,7 @@ from fleet.offline.offline_plan import (
 from robot_agent.binn import BinnParams
 
 ROBOT_ID = "robot_1"
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MAP = REPO_ROOT / "configs" / "maps" / "aws_small_house" / "aws_small_house.yaml"
 
 
