@@ -260,6 +260,11 @@ def decode_sample(sample, expected: type[Message], log) -> Message | None:
         return None
 
 
+# A bus process hands the GIL to its zenoh callbacks this often [s] (Python's default is
+# 5 ms): in lockstep every answer crosses several processes' callbacks, and a busy main
+# thread would hold each for up to the switch interval (measured: 78x -> 100x real time
+# on the bundled map).
+GIL_SWITCH_S = 1e-4
 BARRIER_TIMEOUT_S = 10.0  # how long to wait for the messages a batch or an event counts
 
 

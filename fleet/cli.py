@@ -15,6 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from decomposition import METHODS
+from fleet import bus
 from fleet.core.errors import err, fail, guarded
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
@@ -197,9 +198,11 @@ def _stop_on_signals():
     return stop
 
 
-def _logging() -> None:
+def _process_setup() -> None:
+    """Logging to stderr, and the GIL handed to zenoh callbacks often (see fleet.bus)."""
     import logging
 
+    sys.setswitchinterval(bus.GIL_SWITCH_S)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s",
                         stream=sys.stderr)
 
@@ -218,7 +221,7 @@ def coordinator(
     from fleet.coordinator.process import run_coordinator
     from fleet.core.fleet_scenario import load_fleet_scenario
 
-    _logging()
+    _process_setup()
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = _stop_on_signals()
 
@@ -239,7 +242,7 @@ def sim(
     from fleet.core.fleet_scenario import load_fleet_scenario
     from fleet.sim.process import run_sim
 
-    _logging()
+    _process_setup()
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = _stop_on_signals()
     raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop)))
@@ -259,7 +262,7 @@ def view(
     from fleet.core.fleet_scenario import load_fleet_scenario
     from fleet.view.view_process import run_viewer
 
-    _logging()
+    _process_setup()
     if save is None and grpc is None:
         fail("give --save FILE.rrd and/or --grpc URL: the view needs somewhere to go")
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))

@@ -99,7 +99,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     ranks = {r: i for i, r in enumerate(scenario.robot_ids)}
     brain = AgentBrain(world, robot, ranks[robot], rule=scenario.rule)
     inbox = Inbox(brain, ranks)
-    events: queue.Queue[bus.EventMsg] = queue.Queue()
+    events: queue.Queue[tuple[float, bus.EventMsg]] = queue.Queue()
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
         route_pub = bus.publisher(session, bus.robot_key(f, robot, "route"))
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
@@ -107,7 +107,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         def on_event(sample) -> None:
             msg = bus.decode_sample(sample, bus.EventMsg, log)
             if msg is not None and msg.robot == robot:
-                events.put(msg)
+                events.put((time.perf_counter(), msg))
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
@@ -142,23 +142,25 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 brain.merge_coverage(msg.cells)
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
-        spent, answered = 0.0, 0
+        spent = turnaround = 0.0
+        answered = 0
         while not stop.is_set():  # (4)
             try:
-                event = events.get(timeout=0.1)
+                heard_at, event = events.get(timeout=0.1)
             except queue.Empty:
                 continue
             inbox.apply_until(event, stop)
             t0 = time.perf_counter()
             intent, route = respond(brain, event)
             spent += time.perf_counter() - t0
-            answered += 1
-            if answered % 500 == 0:
-                log.info("%s: %d events, %.3f ms deciding per event", robot, answered,
-                         1e3 * spent / answered)
             with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
                 intent_pub.put(intent.encode())
                 route_pub.put(route.encode())
+            turnaround += time.perf_counter() - heard_at
+            answered += 1
+            if answered % 500 == 0:
+                log.info("%s: %d events, %.3f ms deciding, %.3f ms from event to answer",
+                         robot, answered, 1e3 * spent / answered, 1e3 * turnaround / answered)
         token.undeclare()
         for s in subs:
             s.undeclare()

@@ -25,10 +25,12 @@ def run(
     import signal
     import threading
 
+    from fleet import bus
     from fleet.core.errors import guarded
     from fleet.core.fleet_scenario import load_fleet_scenario
     from robot_agent.agent_process import run_agent
 
+    sys.setswitchinterval(bus.GIL_SWITCH_S)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = threading.Event()

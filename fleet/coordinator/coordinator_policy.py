@@ -58,6 +58,10 @@ class CoordinatorPolicy:
         self.last_rebalance = -np.inf
         self.progress_mark = (0, 0.0)
         self.repartitions = 0
+        # Acks take effect one batch later (fleet.sim.lockstep): intents from the tick of
+        # the batch after the latest points were handed out know of them.
+        self.points_sent: int | None = None  # batch tick of the latest hand-out
+        self.points_known_from: int | None = None
         self.book.partition({r: self.world.cell_of(*self.starts[r][:2]) for r in self.robots})
 
     # -- what the coordinator hears ---------------------------------------------------
@@ -99,7 +103,9 @@ class CoordinatorPolicy:
 
     # -- one decision step ------------------------------------------------------------
     def on_batch(self, batch: TrajectoryMsg) -> AckMsg:
-        """Take a trajectory batch (the simulator holds its tick until it has the ack)."""
+        """Take a trajectory batch; the ack takes effect at the next batch boundary."""
+        if self.points_sent is not None and self.points_known_from is None:
+            self.points_known_from = batch.tick
         for r, rows in batch.rows.items():
             if r in self.rows and rows:
                 self.rows[r].extend(tuple(row) for row in rows)
@@ -121,16 +127,22 @@ class CoordinatorPolicy:
                 self.visits.reshare_if_idle(self.world, self.here(), idle):  # (3)
             self.last_rebalance = self.t
             ack.visits = self.visit_points()
+            self._points_sent(batch.tick)
             self.log.append(f"t={self.t:.1f} completion points re-shared for {', '.join(idle)}")
         if self.book.complete and self.completing_t is None:
             self.completing_t = self.t
+            self.last_rebalance = self.t  # idle robots have not heard of their points yet
             self.visits = completion_book(self.world, self.rows, alive)
             ack.visits = self.visit_points()
+            self._points_sent(batch.tick)
             self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
                             "completion points")
         ack.revision = self.book.revision
         ack.end = self._end(alive)  # (4)
         return ack
+
+    def _points_sent(self, tick: int) -> None:
+        self.points_sent, self.points_known_from = tick, None
 
     def _losses(self, lost: list[str], ack: AckMsg) -> None:
         for r in lost:
@@ -149,13 +161,15 @@ class CoordinatorPolicy:
             self.log.append(f"t={self.t:.1f} {r} lost: its cells go to the others")
             if self.visits is not None and self.visits.robot_lost(r, self.world, self.here()):
                 ack.visits = self.visit_points()
+                self._points_sent(ack.tick)
 
     def _end(self, alive: list[str]) -> str:
         if not alive:
             return "every robot lost"
-        if self.completing_t is not None and self.t > self.completing_t and all(
-                r in self.intents and self.intents[r].visits == 0
-                and self.intents[r].mode in QUIET_MODES for r in alive):
+        if self.completing_t is not None and self.points_known_from is not None and all(
+                r in self.intents and self.intents[r].tick >= self.points_known_from
+                and self.intents[r].visits == 0 and self.intents[r].mode in QUIET_MODES
+                for r in alive):
             return "complete"
         covered = int(self.book.covered.sum())
         if covered != self.progress_mark[0]:

@@ -39,10 +39,12 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
     robots = scenario.robot_ids
     policy = CoordinatorPolicy(world, robots, {r: scenario.start(r) for r in robots},
                                scenario.method, scenario.max_sim_s)
-    lock = threading.Condition()
+    state = threading.Lock()  # the policy; zenoh callbacks never wait long for it
+    mail = threading.Condition()  # what the callbacks hand the main loop
+    inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
     heard = dict.fromkeys(robots, 0)  # intents heard per robot (their seq)
-    batches: deque[bus.TrajectoryMsg] = deque()
     final = threading.Event()
+    sim_gone = threading.Event()
     with zenoh.open(bus.session_config("router", listen=listen)) as session:
         assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in robots}
         ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
@@ -64,48 +66,45 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 r = bus.robot_of(str(query.key_expr))
             except bus.MessageError:
                 return
-            with lock:
+            with state:
                 if r in robots:
                     query.reply(bus.assign_key(f, r), assignment(r).encode())
 
         def on_map_query(query) -> None:
-            with lock:
+            with state:
                 query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
 
         def on_history_query(query) -> None:
             """Every trajectory row so far, so a late viewer catches up."""
-            with lock:
+            with state:
                 reply = bus.TrajectoryMsg(tick=0, rows={r: list(v) for r, v in
                                                         policy.rows.items()})
             query.reply(bus.key(f, "sim", "history"), reply.encode())
 
+        # The router runs in this process: a callback that waited for the main loop would
+        # hold up the messages routed behind it, so callbacks only decode and post.
+        def post(msg) -> None:
+            with mail:
+                inbox.append(msg)
+                mail.notify()
+
         def on_intent(sample) -> None:  # (3)
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
-            if msg is None or msg.robot not in heard:
-                return
-            with lock:
-                heard[msg.robot] = max(heard[msg.robot], msg.seq)
-                policy.on_intent(msg)
-                lock.notify_all()
-
-        sim_gone = threading.Event()
-
-        def on_sim_alive(sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                with lock:
-                    sim_gone.set()
-                    lock.notify_all()
+            if msg is not None and msg.robot in heard:
+                post(msg)
 
         def on_trajectory(sample) -> None:
             msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
-            if msg is None:
-                return
-            if msg.final:
+            if msg is not None and msg.final:
                 final.set()
-                return
-            with lock:
-                batches.append(msg)
-                lock.notify_all()
+            elif msg is not None:
+                post(msg)
+
+        def on_sim_alive(sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                with mail:
+                    sim_gone.set()
+                    mail.notify()
 
         subs = [
             session.declare_queryable(bus.key(f, "assign", "*"), on_assign_query),
@@ -120,32 +119,60 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
         reason = "stopped"
         last_progress = 0.0
         logged = 0
+        batches: deque[tuple[float, bus.TrajectoryMsg]] = deque()  # (arrival, batch)
+        held: list[bus.IntentMsg] = []  # intents newer than the batches heard so far
+
+        def counted(batch: bus.TrajectoryMsg) -> bool:
+            """Every intent the batch counts has been heard (the lockstep barrier)."""
+            return all(heard[r] >= n for r, n in batch.seen.items()
+                       if r in heard and r not in batch.lost)
+
         while not stop.is_set():
+            with mail:
+                mail.wait_for(lambda: inbox or stop.is_set() or sim_gone.is_set(),
+                              timeout=PROGRESS_EVERY_S)
+                items = list(inbox)
+                inbox.clear()
+            for msg in items:
+                if isinstance(msg, bus.IntentMsg):
+                    heard[msg.robot] = max(heard[msg.robot], msg.seq)
+                    held.append(msg)
+                else:
+                    batches.append((time.monotonic(), msg))
             if sim_gone.is_set() and not batches:
                 reason = "simulator lost"
                 log.error("the simulator is gone")
                 break
-            with lock:
-                lock.wait_for(lambda: batches or stop.is_set() or sim_gone.is_set(),
-                              timeout=PROGRESS_EVERY_S)
-                batch = batches.popleft() if batches else None
-                ack = None
-                if batch is not None:  # (4)
-                    counted = lambda b=batch: all(  # noqa: E731
-                        heard[r] >= n for r, n in b.seen.items() if r in heard
-                        and r not in b.lost)
-                    if not lock.wait_for(counted, timeout=bus.BARRIER_TIMEOUT_S):
-                        log.warning("tick %d: intents the batch counts did not come in %.0f s",
-                                    batch.tick, bus.BARRIER_TIMEOUT_S)
-                    ack = policy.on_batch(batch)
-                for line in policy.log[logged:]:
-                    log.info("%s", line)
-                logged = len(policy.log)
-                if ack is not None and ack.assignments:
-                    for r in ack.assignments:
-                        assign_pubs[r].put(assignment(r).encode())
-                if time.monotonic() - last_progress > PROGRESS_EVERY_S:  # (5)
-                    last_progress = time.monotonic()
+            ack = None
+            if batches:  # (4)
+                arrived, batch = batches[0]
+                late = time.monotonic() - arrived > bus.BARRIER_TIMEOUT_S
+                if late:
+                    log.warning("tick %d: intents the batch counts did not come in %.0f s",
+                                batch.tick, bus.BARRIER_TIMEOUT_S)
+                if counted(batch) or late:
+                    batches.popleft()
+                    # The policy sees what the batch counts and nothing newer: the
+                    # simulator goes on while it decides.
+                    due = [m for m in held if m.seq <= batch.seen.get(m.robot, 0)]
+                    held[:] = [m for m in held if m.seq > batch.seen.get(m.robot, 0)]
+                    with state:
+                        for msg in due:
+                            policy.on_intent(msg)
+                        ack = policy.on_batch(batch)
+            if ack is not None:
+                ack_pub.put(ack.encode())
+                for r in ack.assignments:
+                    assign_pubs[r].put(assignment(r).encode())
+            for line in policy.log[logged:]:
+                log.info("%s", line)
+            logged = len(policy.log)
+            if ack is not None and ack.end:
+                reason = ack.end
+                break
+            if time.monotonic() - last_progress > PROGRESS_EVERY_S:  # (5)
+                last_progress = time.monotonic()
+                with state:
                     map_pub.put(snapshot().encode())
                     progress_pub.put(bus.ProgressMsg(
                         t=policy.t, coverage_pct=policy.book.coverage_pct,
@@ -153,16 +180,10 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                         robots={r: bus.RobotProgress(mode=policy.mode(r),
                                                      alive=r in policy.book.alive)
                                 for r in robots}).encode())
-            if ack is not None:
-                ack_pub.put(ack.encode())
-                if ack.end:
-                    reason = ack.end
-                    break
-        with lock:
-            done_pub.put(bus.DoneMsg(reason=reason, t=policy.t).encode())
-            log.info("t=%.1f run over: %s", policy.t, reason)
+        done_pub.put(bus.DoneMsg(reason=reason, t=policy.t).encode())
+        log.info("t=%.1f run over: %s", policy.t, reason)
         final.wait(5.0)  # the simulator's last rows
-        with lock:
+        with state:
             write_record(world, {r: np.array(v, dtype=float).reshape(-1, 4)
                                  for r, v in policy.rows.items()},
                          policy.book, reason == "complete", policy.t)  # (6)

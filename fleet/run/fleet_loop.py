@@ -65,16 +65,22 @@ class BrainsInProcess:
 
 
 class PolicyInProcess:
-    """The coordinator of this process (CoordinatorPort): its ack reaches every brain."""
+    """The coordinator of this process (CoordinatorPort): it acts on a batch at once;
+    its ack reaches every brain when the loop applies it."""
 
     def __init__(self, policy: CoordinatorPolicy, brains: dict[str, AgentBrain]) -> None:
         self.policy = policy
         self.brains = brains
+        self.acks: dict[int, AckMsg] = {}
 
-    def batch(self, msg: TrajectoryMsg) -> AckMsg:
-        ack = self.policy.on_batch(msg)
-        for brain in self.brains.values():
-            apply_ack(brain, ack)
+    def send(self, msg: TrajectoryMsg) -> None:
+        self.acks[msg.tick] = self.policy.on_batch(msg)
+
+    def ack(self, tick: int) -> AckMsg | None:
+        ack = self.acks.pop(tick, None)
+        if ack is not None:
+            for brain in self.brains.values():
+                apply_ack(brain, ack)
         return ack
 
 

@@ -6,9 +6,10 @@ one process (``fleet.run.fleet_loop``: brains and policy called directly), so bo
 same run to the tick.  One tick, as a recipe:
 
 1. record every robot's row (t, x, y, theta);
-2. at a batch boundary (every ``batch_ticks``), hand the coordinator the batch and apply
-   its ack: lost robots stop, robots whose work changed and who stand still get a
-   ``news`` event;
+2. at a batch boundary (every ``batch_ticks``), apply the coordinator's ack of the
+   previous batch (lost robots stop, robots whose work changed and who stand still get a
+   ``news`` event), then hand it this batch: its answer takes effect one batch later,
+   so the loop never stands still waiting for it unless it is late;
 3. run every base's controller; collect the events due (route done, blocked, stuck,
    bumped, a hold that ran out, news);
 4. ask the agents concerned one at a time in robot order; in lockstep wait for each
@@ -52,8 +53,12 @@ class AgentPort(Protocol):
 
 
 class CoordinatorPort(Protocol):
-    def batch(self, msg: TrajectoryMsg) -> AckMsg | None:
-        """The coordinator's ack of a batch (waits for it); None if none came."""
+    def send(self, msg: TrajectoryMsg) -> None:
+        """Hand the coordinator a trajectory batch."""
+
+    def ack(self, tick: int) -> AckMsg | None:
+        """The coordinator's ack of the batch of ``tick`` (waits for it); None if none
+        came."""
 
 
 class FleetStepper:
@@ -72,6 +77,7 @@ class FleetStepper:
         self.asked = dict.fromkeys(self.robots, 0)  # events sent per robot
         self.seen = dict.fromkeys(self.robots, 0)  # answers had per robot
         self.acked = -1
+        self.awaiting: int | None = None  # the batch whose ack is to be applied next
         self.lost: set[str] = set()
         self.news: set[str] = set()
         self.carry: dict[str, EventKind] = {}  # found right after an answer: next tick
@@ -168,11 +174,14 @@ def run_lockstep(stepper: FleetStepper, agents: AgentPort, coordinator: Coordina
     while not stopped():
         stepper.record()  # (1)
         if stepper.batch_due:  # (2)
-            ack = coordinator.batch(stepper.take_batch())
-            if ack is not None:
-                stepper.apply_ack(ack)
-                if ack.end:
-                    return ack.end
+            if stepper.awaiting is not None:
+                ack = coordinator.ack(stepper.awaiting)
+                if ack is not None:
+                    stepper.apply_ack(ack)
+                    if ack.end:
+                        return ack.end
+            coordinator.send(stepper.take_batch())
+            stepper.awaiting = stepper.tick
         for r in agents.gone():
             stepper.mark_lost(r)
         if not lockstep:

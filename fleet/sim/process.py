@@ -44,6 +44,7 @@ class AgentsOnBus:
         self.joined: set[str] = set()
         self.reported: set[str] = set()
         self.routes: dict[str, deque[bus.RouteMsg]] = {r: deque() for r in robots}
+        self.waited_s = 0.0  # wall time spent waiting for answers
         self.pubs = {r: bus.publisher(session, bus.robot_key(fleet, r, "event")) for r in robots}
         self.subs = [
             session.declare_subscriber(bus.key(fleet, "robot", "*", "route"), self._on_route),
@@ -96,10 +97,12 @@ class AgentsOnBus:
                 queue.popleft()  # answers to earlier questions, late
             return bool(queue) or r not in self.alive or self.stop.is_set()
 
+        t0 = time.perf_counter()
         with self.lock:
             if not self.lock.wait_for(answered, timeout=self.reply_timeout_s):
                 log.warning("tick %d: no answer from %s in %.0f s; asking again later",
                             event.tick, r, self.reply_timeout_s)
+            self.waited_s += time.perf_counter() - t0
             return queue.popleft() if queue else None
 
     def arrived(self) -> list[bus.RouteMsg]:
@@ -123,7 +126,9 @@ class CoordinatorOnBus:
         self.lock = threading.Condition()
         self.stop = stop
         self.acks: dict[int, bus.AckMsg] = {}
-        self.pub = bus.publisher(session, bus.key(fleet, "sim", "trajectory"), express=False)
+        self.waited_s = 0.0  # wall time spent waiting for acks
+        self.batches = 0
+        self.pub = bus.publisher(session, bus.key(fleet, "sim", "trajectory"))
         self.sub = session.declare_subscriber(bus.key(fleet, "sim", "ack"), self._on_ack)
 
     def _on_ack(self, sample) -> None:
@@ -133,16 +138,19 @@ class CoordinatorOnBus:
                 self.acks[msg.tick] = msg
                 self.lock.notify_all()
 
-    def batch(self, msg: bus.TrajectoryMsg) -> bus.AckMsg | None:
+    def send(self, msg: bus.TrajectoryMsg) -> None:
         self.pub.put(msg.encode())
-        if msg.final:
-            return None
+
+    def ack(self, tick: int) -> bus.AckMsg | None:
+        t0 = time.perf_counter()
+        self.batches += 1
         with self.lock:
-            if not self.lock.wait_for(lambda: msg.tick in self.acks or self.stop.is_set(),
+            if not self.lock.wait_for(lambda: tick in self.acks or self.stop.is_set(),
                                       timeout=ACK_TIMEOUT_S):
                 log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
-                            msg.tick, ACK_TIMEOUT_S)
-            return self.acks.pop(msg.tick, None)
+                            tick, ACK_TIMEOUT_S)
+            self.waited_s += time.perf_counter() - t0
+            return self.acks.pop(tick, None)
 
 
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
@@ -189,10 +197,13 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         end = run_lockstep(stepper, agents, coordinator, scenario.speed is None,  # (3)
                            stop.is_set, after_tick)
         wall = time.monotonic() - started
-        log.info("run over at tick %d (%s): %.1f s wall, %.1fx real time, %d events",
-                 stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9),
-                 sum(stepper.asked.values()))
-        coordinator.batch(stepper.take_batch(final=True))  # (4)
+        events = sum(stepper.asked.values())
+        log.info("run over at tick %d (%s): %.1f s wall, %.1fx real time; %d events, "
+                 "%.2f ms waiting per answer; %d batches, %.2f ms waiting per ack",
+                 stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9), events,
+                 1e3 * agents.waited_s / max(events, 1), coordinator.batches,
+                 1e3 * coordinator.waited_s / max(coordinator.batches, 1))
+        coordinator.send(stepper.take_batch(final=True))  # (4)
         token.undeclare()
         done.undeclare()
         for s in [*agents.subs, coordinator.sub]:
