@@ -7,8 +7,10 @@ on loopback, lockstep), headless and without a recording.  Robots start spread o
 the floor from its centre (the 1-robot run starts at the centre), so every run of a map
 shares the start area.  Prints one markdown row per run: completed, the run record's
 floor coverage, makespan [sim s], makespan over the 1-robot makespan, wall time and
-sim/wall, and what benchmarks/check_run.py recomputes from the record and the map
-alone: floor coverage, trajectory points overlapping walls, closest robot centres [m].
+sim/wall, the speed while the fleet ran (the simulator's own figure, from its first tick
+to the end, without start-up and record writing), and what benchmarks/check_run.py
+recomputes from the record and the map alone: floor coverage, trajectory points
+overlapping walls, closest robot centres [m].
 Progress goes to stderr.
 """
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -36,6 +39,13 @@ def run_fleet(map_path: Path, robots: int, out: Path) -> tuple[int, float, dict]
     return proc.returncode, wall, data
 
 
+def run_speed(out: Path) -> float:
+    """The simulator's last 'Nx real time' figure in its log (NaN if none)."""
+    log = out / "sim.log"
+    found = re.findall(r"([0-9.]+)x real time", log.read_text()) if log.exists() else []
+    return float(found[-1]) if found else float("nan")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("maps", nargs="+", type=Path)
@@ -43,8 +53,9 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(k) for k in args.robots.split(",")]
     print("| map | robots | exit | completed | floor coverage % | makespan s | vs 1 robot "
-          "| wall s | sim / wall | recomputed coverage % | wall overlaps | closest centres m |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| wall s | sim / wall | while running | recomputed coverage % | wall overlaps "
+          "| closest centres m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for map_path in args.maps:
             base = None
@@ -61,7 +72,7 @@ def main() -> None:
                 gap = check.get("min_centre_gap_m", float("nan"))
                 print(f"| {map_path.stem} | {k} | {code} | {data.get('completed')} | "
                       f"{m.get('coverage_pct', float('nan')):.1f} | {makespan:.0f} | {ratio} | "
-                      f"{wall:.0f} | {makespan / wall:.1f} | "
+                      f"{wall:.0f} | {makespan / wall:.1f} | {run_speed(run):.1f} | "
                       f"{check.get('coverage_pct', float('nan')):.1f} | "
                       f"{check.get('wall_overlaps', '-')} | "
                       f"{'-' if k == 1 else f'{gap:.4f}'} |", flush=True)

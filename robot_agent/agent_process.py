@@ -6,8 +6,10 @@ fetch the region and the coverage so far, declare its liveliness token (4) answe
 event: wait for the peer intents and acks the event counts (``seen``, ``acked``; see
 ``fleet.bus``), apply them and nothing newer, decide, publish the intent, then the route.
 
-Callbacks only decode and queue; the main thread decides, so a callback thread never
-waits for a message that has to come through it.  Bad messages are logged and dropped.
+An event whose barrier is already met (in lockstep, always: what it counts was sent
+first on the same links) is answered on the callback thread that brought it; any other
+goes to the main thread, which waits for it, so a callback never waits for a message
+that has to come through a callback.  Bad messages are logged and dropped.
 """
 
 from __future__ import annotations
@@ -55,6 +57,11 @@ class Inbox:
                 self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
             self.lock.notify_all()
 
+    def ready(self, event: bus.EventMsg) -> bool:
+        """Everything ``event`` counts has been heard."""
+        return self.last_ack >= event.acked and all(
+            self.heard.get(r, 0) >= n for r, n in event.seen.items() if r != self.brain.robot)
+
     def apply_until(self, event: bus.EventMsg, stop: threading.Event) -> None:
         """Wait for what ``event`` counts, then apply it (and nothing newer).  An event
         without a barrier (a real robot's driver: no ``seen``, ``acked`` -1) takes
@@ -67,8 +74,7 @@ class Inbox:
             return seen.get(robot, 0) if seen else math.inf
 
         def complete() -> bool:
-            return stop.is_set() or (self.last_ack >= event.acked and all(
-                self.heard.get(r, 0) >= n for r, n in seen.items() if r != me))
+            return stop.is_set() or self.ready(event)
 
         with self.lock:
             if not self.lock.wait_for(complete, timeout=bus.BARRIER_TIMEOUT_S):
@@ -104,10 +110,39 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         route_pub = bus.publisher(session, bus.robot_key(f, robot, "route"))
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 
+        work = threading.Lock()  # one decision at a time, in the order events came
+        stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0}
+
+        def answer(heard_at: float, event: bus.EventMsg) -> None:
+            """(4) Decide on an event and publish the intent, then the route."""
+            inbox.apply_until(event, stop)
+            t0 = time.perf_counter()
+            intent, route = respond(brain, event)
+            stats["spent"] += time.perf_counter() - t0
+            with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
+                intent_pub.put(intent.encode())
+                route_pub.put(route.encode())
+            stats["turnaround"] += time.perf_counter() - heard_at
+            stats["answered"] += 1
+            n = stats["answered"]
+            if n % 500 == 0:
+                log.info("%s: %d events, %.3f ms deciding, %.3f ms from event to answer",
+                         robot, n, 1e3 * stats["spent"] / n, 1e3 * stats["turnaround"] / n)
+
         def on_event(sample) -> None:
             msg = bus.decode_sample(sample, bus.EventMsg, log)
-            if msg is not None and msg.robot == robot:
-                events.put((time.perf_counter(), msg))
+            if msg is None or msg.robot != robot:
+                return
+            heard_at = time.perf_counter()
+            # In lockstep what an event counts has come before it (it was sent first, on
+            # the same links): answer here, saving the hand-over to the main thread.  An
+            # event that must wait goes to the main thread, so no callback ever waits.
+            with work:
+                if stats["queued"] == 0 and inbox.ready(msg):
+                    answer(heard_at, msg)
+                    return
+                stats["queued"] += 1
+                events.put((heard_at, msg))
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log)
@@ -142,25 +177,14 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 brain.merge_coverage(msg.cells)
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
-        spent = turnaround = 0.0
-        answered = 0
-        while not stop.is_set():  # (4)
+        while not stop.is_set():
             try:
                 heard_at, event = events.get(timeout=0.1)
             except queue.Empty:
                 continue
-            inbox.apply_until(event, stop)
-            t0 = time.perf_counter()
-            intent, route = respond(brain, event)
-            spent += time.perf_counter() - t0
-            with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
-                intent_pub.put(intent.encode())
-                route_pub.put(route.encode())
-            turnaround += time.perf_counter() - heard_at
-            answered += 1
-            if answered % 500 == 0:
-                log.info("%s: %d events, %.3f ms deciding, %.3f ms from event to answer",
-                         robot, answered, 1e3 * spent / answered, 1e3 * turnaround / answered)
+            with work:
+                answer(heard_at, event)
+                stats["queued"] -= 1
         token.undeclare()
         for s in subs:
             s.undeclare()

@@ -8,8 +8,9 @@ newly covered and its intent (the cell it is heading for).  When a route to a ce
 anchor is done the cell is covered and the planner (``robot_agent.planner``, same rules
 and escapes as offline) picks the next one among the uncovered cells of the region.
 
-Peers enter as inhibitory input: a peer's cell, the cell it heads for and their edge
-neighbours are blocked (anchors of edge neighbours are closer than two robot radii).
+Peers enter as inhibitory input: a peer's cell and its edge neighbours are blocked
+(anchors of edge neighbours are closer than two robot radii), and so is the cell it
+heads for when that peer has priority (lower rank).
 Deconfliction: a robot never starts a move into a blocked cell; it holds, and after
 ``patience_ticks`` it re-plans to another target.  A move the base gave up (blocked by
 a body, no progress, a bump) has its target cell avoided for a while.  Counters are in
@@ -228,12 +229,16 @@ class AgentBrain:
         return self.mine & ~self.known_covered
 
     def blocked_cells(self, avoided: bool = True) -> set[int]:
-        """Cells this robot may not move into now: peers' cells, the cells they head for,
-        their edge neighbours and (``avoided``) cells it gave up on.  Agents are asked in
-        rank order within a tick, so two robots never claim the same place at once."""
+        """Cells this robot may not move into now: peers' cells, the cells that peers with
+        priority (lower rank) head for, their edge neighbours and (``avoided``) cells it
+        gave up on.  Agents are asked in rank order within a tick, so a robot always knows
+        where the others set out to; a peer without priority that is in the way is the
+        robot base's business (it holds, then reports blocked).  Blocking every peer's
+        target whatever its rank was tried: a robot could then wait for good behind an
+        idle one (intel_lab, 8 robots: stalled with one cell left)."""
         blocked: set[int] = set()
         for p in self.peers.values():
-            for c in (p.cell, p.heading_to):
+            for c in (p.cell, *([p.heading_to] if p.rank < self.rank else [])):
                 if c >= 0:
                     blocked.add(c)
                     # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.

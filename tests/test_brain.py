@@ -22,10 +22,9 @@ def world():
     return occ, build_world(occ, RobotSpec(0.15), "center")
 
 
-def test_no_robot_heads_into_a_place_a_peer_claims_whatever_the_ranks(world):
-    """A peer's cell and the cell it heads for, with their edge neighbours, are not
-    entered, also when the peer has the lower priority (agents are asked one at a time,
-    so whoever claims first keeps the place)."""
+def test_no_robot_heads_into_a_place_a_peer_with_priority_claims(world):
+    """The cell a peer with priority heads for, and its edge neighbours, are not entered;
+    a peer without priority does not hold the place (its base gives way)."""
     _, world = world
     grid = world.grid
     start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))  # 4 edge neighbours
@@ -35,13 +34,18 @@ def test_no_robot_heads_into_a_place_a_peer_claims_whatever_the_ranks(world):
     first = free.decide(EventKind.WAKE, 0, x0, y0)
     assert len(first.waypoints) and free.target >= 0 and first.covered == [start]
     claimed = free.target
-    brain = AgentBrain(world, "robot_1", rank=0)
-    brain.assign(list(range(world.n_cells)), 1)
-    brain.peer("robot_2", -1, claimed, 5)  # lower priority, but it claimed the cell first
-    decision = brain.decide(EventKind.WAKE, 0, x0, y0)
     zone = {claimed, *(int(m) for m in grid.neighbours[claimed, ::2] if m >= 0)}
+    brain = AgentBrain(world, "robot_2", rank=1)
+    brain.assign(list(range(world.n_cells)), 1)
+    brain.peer("robot_1", -1, claimed, 0)  # priority, heading for the cell
+    decision = brain.decide(EventKind.WAKE, 0, x0, y0)
     assert brain.target not in zone
     assert brain.target >= 0 or len(decision.waypoints) == 0
+    lower = AgentBrain(world, "robot_1", rank=0)
+    lower.assign(list(range(world.n_cells)), 1)
+    lower.peer("robot_2", -1, claimed, 1)  # no priority: its target does not block
+    lower.decide(EventKind.WAKE, 0, x0, y0)
+    assert lower.target == claimed
 
 
 def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
