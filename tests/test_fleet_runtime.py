@@ -269,8 +269,10 @@ def test_bad_scenario_is_a_clean_error(tmp_path, bad):
     assert "scenario" in proc.stderr and "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 3)],
-                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-3"])
+@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 1),
+                                             (BUNDLED_MAP, 3)],
+                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-1",
+                              "aws_small_house-3"])
 def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, k):
     """One loop, one policy: through the bus (one process per part) and in one process,
     the same scenario gives the same trajectories and makespan, to the tick."""
@@ -291,3 +293,20 @@ def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, 
         assert bus_rows[r].shape == result.trajectories[r].shape
         # trajectories.csv keeps 10 um and 1e-6 s
         assert np.abs(bus_rows[r] - result.trajectories[r]).max() < 2e-5
+
+
+def test_a_paced_run_completes(tmp_path):
+    """--speed 40: the simulator keeps to 40x real time without waiting for agents;
+    their answers take effect when they arrive, and the run still completes."""
+    out = tmp_path / "run"
+    scenario = scenario_for(out, k=2)
+    scenario.speed = 40.0
+    t0 = time.monotonic()
+    run_to_end(scenario, out)
+    result = check_record(out)
+    makespan = result["record"]["metrics"]["makespan_s"]
+    assert result["record"]["completed"] is True
+    assert result["coverage"] >= 95.0
+    assert time.monotonic() - t0 >= makespan / 40.0  # paced, not as fast as it goes
+    sim_log = (out / "sim.log").read_text()
+    assert "no answer" not in sim_log

@@ -82,10 +82,14 @@ class RobotBase:
         ``wake_ticks`` (0: only when something happens).  ``append`` extends the route
         being followed instead of replacing it."""
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
-        self.route_id = route_id
-        if append and self.follower is not None and not self.follower.done and len(points):
-            self.follower.waypoints = np.vstack([self.follower.waypoints, points])
+        if append:
+            # Go on (with more waypoints, if any).  With no route left the base has
+            # reported why, or will: the agent hears of it then.
+            if self.follower is not None and not self.follower.done:
+                self.route_id = route_id
+                self.follower.waypoints = np.vstack([self.follower.waypoints, points])
             return
+        self.route_id = route_id
         self.no_progress = 0
         self.last_distance = math.inf
         self.last_index = 0

@@ -136,6 +136,7 @@ class FleetStepper:
     def event(self, robot: str, kind: EventKind) -> EventMsg:
         st = self.states[robot]
         self.asked[robot] += 1
+        self.bases[robot].wake_tick = None  # asked now: its answer says when to ask again
         return EventMsg(robot=robot, seq=self.asked[robot], tick=self.tick, t=st.t, kind=kind,
                         route_id=self.bases[robot].route_id, x=st.x, y=st.y, theta=st.theta,
                         seen=dict(self.seen), acked=self.acked)
