@@ -165,6 +165,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
         agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)
         coordinator = CoordinatorOnBus(session, f, stop)
+
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
                 stop.set()
