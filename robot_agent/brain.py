@@ -263,14 +263,17 @@ class AgentBrain:
         return escape_path(self.world.grid, self.world.grid.graph_csr(), self.state, blocked)
 
     def _parking_route(self) -> list[int]:
-        """An idle robot whose body blocks uncovered cells (its cell and edge neighbours)
-        moves to the nearest cell where it blocks none."""
+        """An idle robot whose body blocks uncovered cells (its cell and all 8 neighbours:
+        a peer driving to a diagonal neighbour passes within the base's stop zone of it)
+        moves to the nearest cell where it blocks none.  Edge neighbours alone left a
+        robot parked diagonally to the last cell, which its owner never reached
+        (aws_bookstore, 3 robots: stalled with one cell left)."""
         grid = self.world.grid
-        edges = grid.neighbours[:, ::2]
+        around = grid.neighbours
         uncovered = ~self.known_covered
         blocks_work = uncovered.copy()
-        has = edges >= 0
-        blocks_work |= (has & uncovered[np.where(has, edges, 0)]).any(axis=1)
+        has = around >= 0
+        blocks_work |= (has & uncovered[np.where(has, around, 0)]).any(axis=1)
         if not blocks_work[self.state.cell]:
             return []
         blocked = self.blocked_cells()
