@@ -91,10 +91,10 @@ def test_same_seed_same_states_at_every_step():
     assert tuple(other["robot_0"].scan) != runs[0][0][0][4]  # the seed drives the noise
 
 
-def assert_no_overlap(sim: Simulator) -> None:
+def assert_no_overlap(sim: Simulator, walls: bool = True) -> None:
     occ = sim.occ
     states = list(sim.states.values())
-    for s in states:
+    for s in states if walls else []:
         rows, cols = to_pixel(occ, np.array([s.x]), np.array([s.y]))
         r_px = sim.robots[s.robot].radius_m / occ.resolution_m
         assert not colliding_points(occ, rows, cols, r_px).any(), s
@@ -117,9 +117,15 @@ def test_no_footprint_ever_overlaps_walls_or_robots(seed):
         MovingObstacle(0.2, ((1.0, 2.0), (3.0, 2.0)), 0.5, loop=True),)))
     sim.reset(seed, starts)
     rng = np.random.default_rng(seed)
+    seen = []
     for _ in range(300):
-        sim.step({rid: (rng.uniform(0.3, 1.0), rng.uniform(-3, 3)) for rid in robots})
-        assert_no_overlap(sim)
+        states = sim.step({rid: (rng.uniform(0.3, 1.0), rng.uniform(-3, 3)) for rid in robots})
+        seen += [(s.x, s.y) for s in states.values()]
+        assert_no_overlap(sim, walls=False)
+    # Every state of every step against the walls, in one vectorised check.
+    xy = np.array(seen)
+    rows, cols = to_pixel(occ, xy[:, 0], xy[:, 1])
+    assert not colliding_points(occ, rows, cols, 0.15 / occ.resolution_m).any()
     assert sim.collisions  # pushing at full speed for 15 s does hit things
 
 
