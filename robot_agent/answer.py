@@ -20,15 +20,13 @@ def apply_intent(brain: AgentBrain, msg: IntentMsg, rank: int) -> None:
 
 def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:
     """The coordinator's actions: a new region, new completion points, lost peers
-    (a lost body stays where it stopped, an obstacle with the cell it headed for)."""
+    (a lost body stays where it stopped, an obstacle)."""
     if brain.robot in ack.assignments:
         brain.assign(ack.assignments[brain.robot], ack.revision)
     if brain.robot in ack.visits:
         brain.visit(np.array(ack.visits[brain.robot], dtype=float).reshape(-1, 4))
     for other, (x, y) in ack.lost.items():
-        if other != brain.robot:
-            old = brain.peers.get(other)
-            brain.peer(other, brain.world.cell_of(x, y), old.heading_to if old else -1, -1)
+        brain.lost_peer(other, x, y)
 
 
 def respond(brain: AgentBrain, event: EventMsg) -> tuple[IntentMsg, RouteMsg]:

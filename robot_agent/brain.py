@@ -101,6 +101,7 @@ class AgentBrain:
         self.target = -1
         self.route: list[int] = []
         self.peers: dict[str, PeerView] = {}
+        self.bodies: dict[str, np.ndarray] = {}  # lost robots: the cells their body blocks
         self.waited = 0
         self.last_tick = 0
         self.avoid: dict[int, int] = {}  # cell -> ticks left
@@ -129,6 +130,14 @@ class AgentBrain:
         (lower goes first)."""
         if robot != self.robot:
             self.peers[robot] = PeerView(cell, heading_to, rank)
+
+    def lost_peer(self, robot: str, x: float, y: float) -> None:
+        """A peer is lost, its body standing at (x, y) [m]: it blocks exactly the cells
+        the coordinator gives up for it (anchors within two radii and a guard), no more,
+        so no robot waits for good on a cell the coordinator still counts on."""
+        if robot != self.robot:
+            self.peers.pop(robot, None)
+            self.bodies[robot] = np.nonzero(self.world.cells_under_body((x, y)))[0]
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
@@ -243,6 +252,8 @@ class AgentBrain:
                     blocked.add(c)
                     # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.
                     blocked.update(int(m) for m in self.world.grid.neighbours[c, ::2] if m >= 0)
+        for cells in self.bodies.values():
+            blocked.update(int(c) for c in cells)
         if avoided:
             blocked.update(self.avoid)
         blocked.discard(self.state.cell)

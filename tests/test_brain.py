@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
-from fleet.coordinator.coverage_book import BODY_GUARD_M, CoverageBook
-from fleet.core.fleet_world import build_world
+from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fleet_world import BODY_GUARD_M, build_world
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
@@ -94,3 +94,23 @@ def test_a_lost_body_blocks_every_anchor_within_two_radii_of_it(world):
     assert book.blocked[gap < reach].all()
     assert book.blocked[[a, b]].all() and (gap < reach).sum() >= 4  # both cells and more
     assert not book.blocked[gap >= reach].any()
+
+
+def test_a_lost_peer_blocks_what_the_coordinator_gives_up_and_no_more(world):
+    """The brain and the coverage book agree on a lost body: the cells it blocks for the
+    planner are exactly the ones the book gives up (else a robot waits for good on a
+    cell the coordinator still counts on)."""
+    _, world = world
+    anchors = world.to_xy(world.grid.anchors)
+    a = int(np.argmax((world.grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    b = int(world.grid.neighbours[a, 0])
+    body = tuple((anchors[a] + anchors[b]) / 2)
+    book = CoverageBook(world, ["robot_1", "robot_2"])
+    positions = {"robot_1": int(world.grid.neighbours[b, 0]), "robot_2": a}
+    book.partition(positions)
+    book.robot_lost("robot_2", {"robot_1": positions["robot_1"]}, -1, body)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.peer("robot_2", a, b, 1)
+    brain.lost_peer("robot_2", *body)
+    assert "robot_2" not in brain.peers
+    assert brain.blocked_cells() == set(np.nonzero(book.blocked)[0].tolist())

@@ -18,8 +18,6 @@ from scipy.sparse.csgraph import connected_components
 from decomposition import decompose
 from fleet.core.fleet_world import FleetWorld
 
-BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and this [m]
-
 
 @dataclass
 class CoverageBook:
@@ -38,7 +36,6 @@ class CoverageBook:
         self.blocked = np.zeros(self.world.n_cells, dtype=bool)  # under a lost robot
         self.owner = np.full(self.world.n_cells, -1, dtype=np.int64)
         self.alive = set(self.robots)
-        self.anchors_xy = self.world.to_xy(self.world.grid.anchors)
 
     # -- coverage -------------------------------------------------------------------
     def merge(self, cells: list[int] | np.ndarray) -> list[int]:
@@ -114,9 +111,7 @@ class CoverageBook:
                 zone = [cell] + [int(m) for m in self.world.grid.neighbours[cell, ::2] if m >= 0]
                 self.blocked[zone] = ~self.covered[zone]
             if body_xy is not None:
-                reach = 2 * self.world.floor.robot.radius_m + BODY_GUARD_M
-                gap = np.hypot(*(self.anchors_xy - np.asarray(body_xy, dtype=float)).T)
-                self.blocked |= (gap < reach) & ~self.covered
+                self.blocked |= self.world.cells_under_body(body_xy) & ~self.covered
             self.blocked |= self.cut_off(positions) & ~self.covered
             self.partition(positions)
 

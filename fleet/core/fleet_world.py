@@ -21,6 +21,7 @@ from fleet.core.maps import MapError, OccupancyMap
 # Robots plan with this much more clearance than their radius: a point-and-go robot
 # strays a few millimetres off its path, and touching a wall stops it.
 PLANNING_CLEARANCE_M = 0.01
+BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and this [m]
 
 
 @dataclass
@@ -73,6 +74,13 @@ class FleetWorld:
         if straighten and len(px) > 2:
             px = shortcut_polyline(self.floor.blocked_padded, px, self.floor.clear_radius_px)
         return self.to_xy(px[1:])
+
+    def cells_under_body(self, xy: tuple[float, float]) -> np.ndarray:
+        """Cells whose anchor lies within two radii and BODY_GUARD_M of a standing body
+        at ``xy`` [m]: no robot can stand there (bool mask)."""
+        reach = 2 * self.floor.robot.radius_m + BODY_GUARD_M
+        anchors = self.to_xy(self.grid.anchors)
+        return np.hypot(*(anchors - np.asarray(xy, dtype=float)).T) < reach
 
     def neighbours_of(self, cell: int) -> list[int]:
         return [int(c) for c in self.grid.neighbours[cell] if c >= 0]
