@@ -42,6 +42,7 @@ from robot_agent.planner import (
 LEAVE_PX = 0.25  # see AgentBrain._way_out
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
+YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
 
 
 class Mode(StrEnum):
@@ -372,6 +373,14 @@ class AgentBrain:
             return self._hold(WAIT_WAKE_TICKS, newly)
         if not self.route and not self.targets().any() and not self.visits:
             self.route = self._parking_route()
+        if not self.route and self.targets().any() and self.waited > YIELD_TICKS and \
+                any(p.rank < self.rank for p in self.peers.values()):
+            # Two robots can each stand beside the other's last cells and wait for good
+            # (turtlebot3_world, a robot lost at 60 s): the one without priority steps
+            # aside, as an idle robot would.
+            self.route = self._parking_route()
+            if self.route:
+                self.waited = 0
         if not self.route:
             self.mode = Mode.WAITING if self.targets().any() else Mode.IDLE
             return self._hold(WAIT_WAKE_TICKS if self.mode == Mode.WAITING else IDLE_WAKE_TICKS,
