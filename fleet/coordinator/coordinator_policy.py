@@ -150,11 +150,11 @@ class CoordinatorPolicy:
                 continue
             self.lost.append(r)
             body_xy = tuple(self.rows[r][-1][1:3]) if self.rows[r] else self.starts[r][:2]
-            body = [self.positions().get(r, -1)]
+            positions = self.positions()
+            body = [positions.pop(r, -1)]
             if r in self.intents:
                 body += [self.intents[r].cell, *self.intents[r].next]
-            self.book.robot_lost(r, {o: c for o, c in self.positions().items() if o != r},
-                                 body, body_xy)
+            self.book.robot_lost(r, positions, body, body_xy)
             self.repartitions += 1
             ack.lost[r] = (float(body_xy[0]), float(body_xy[1]))
             ack.assignments = self.assignments()
