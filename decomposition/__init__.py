@@ -8,13 +8,20 @@ from decomposition.objectives import (
     regions_connected,
     start_distances,
 )
-from decomposition.partition import METHODS, Decomposition, DecompositionError, decompose
+from decomposition.partition import (
+    METHODS,
+    Decomposition,
+    DecompositionError,
+    Method,
+    decompose,
+)
 
 __all__ = [
     "METHODS",
     "CellGraph",
     "Decomposition",
     "DecompositionError",
+    "Method",
     "area_imbalance",
     "boundary_length",
     "cell_graph",

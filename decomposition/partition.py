@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numba
 import numpy as np
@@ -36,7 +37,15 @@ from scipy import ndimage
 from decomposition.cells import EIGHT, CellGraph, cell_graph
 from decomposition.objectives import area_imbalance, region_cells
 
-METHODS = ("geodesic", "darp")
+
+class Method(StrEnum):
+    """How the floor is split between the robots."""
+
+    GEODESIC = "geodesic"  # grow regions from the starts by geodesic distance, then balance
+    DARP = "darp"  # DARP (Kapoutsis et al. 2017): iterate distance weights until balanced
+
+
+METHODS = tuple(Method)
 _RING = np.array([(0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1)])
 
 
@@ -108,7 +117,7 @@ TIE_BREAK = 0.05  # cells of straight-line distance added per cell of geodesic d
 
 
 def decompose(mask: np.ndarray, starts: list[tuple[int, int]] | np.ndarray,
-              speeds: list[float] | np.ndarray | None = None, method: str = "geodesic",
+              speeds: list[float] | np.ndarray | None = None, method: str = Method.GEODESIC,
               passable: np.ndarray | None = None, tolerance: float = 1.01,
               max_iterations: int = 300) -> Decomposition:
     """Partition the cells of ``mask`` among robots at ``starts`` (lattice (row, col)).
@@ -146,7 +155,7 @@ def decompose(mask: np.ndarray, starts: list[tuple[int, int]] | np.ndarray,
     graph = cell_graph(mask)
     local_starts = graph.index[starts[:, 0], starts[:, 1]]  # -1 where a robot stands off mask
     targets = speeds_arr / speeds_arr.sum() * graph.n
-    if method == "geodesic":
+    if method == Method.GEODESIC:
         # Ties (robots side by side see many cells at the same geodesic distance) are
         # broken by the straight-line distance, so that biases can split them.
         straight = np.hypot(*(graph.cells[None, :, :] - starts[:, None, :]).transpose(2, 0, 1))

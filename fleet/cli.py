@@ -14,8 +14,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from decomposition import METHODS
+from decomposition import Method
 from fleet import bus
+from fleet.core.choices import Rule
 from fleet.core.errors import err, fail, guarded
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
@@ -39,7 +40,6 @@ from fleet.offline.plan_run import (
     write_plan_record,
 )
 from robot_agent.binn import BinnParams
-from robot_agent.planner import RULES
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Multi-robot complete-coverage fleet (BINN planner).")
@@ -50,17 +50,17 @@ def robot_spec(radius: float, width: float | None) -> RobotSpec:
     return guarded(lambda: RobotSpec(radius_m=radius, coverage_width_m=width))
 
 
-def check_rule(rule: str) -> str:
-    if rule not in RULES:
-        fail(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
-    return rule
+def check_rule(rule: str) -> Rule:
+    if rule not in tuple(Rule):
+        fail(f"unknown rule {rule!r}; choose one of {', '.join(Rule)}")
+    return Rule(rule)
 
 
 MapOption = Annotated[Path, typer.Option("--map", help="ROS map_server YAML file.")]
-RadiusOption = Annotated[float, typer.Option("--robot-radius", help="Robot radius [m].")]
+RadiusOption = Annotated[float, typer.Option("--robot-radius", help="Robot radius (m).")]
 WidthOption = Annotated[float | None, typer.Option(
-    "--coverage-width", help="Coverage width [m]; default 2 x robot radius.")]
-RuleOption = Annotated[str, typer.Option(help=f"Next-cell rule: {', '.join(RULES)}.")]
+    "--coverage-width", help="Coverage width (m); default 2 x robot radius.")]
+RuleOption = Annotated[Rule, typer.Option(help="Next-cell rule.")]
 
 
 @app.command()
@@ -68,8 +68,8 @@ def plan(
     map_path: MapOption = DEFAULT_MAP,
     robot_radius: RadiusOption = 0.15,
     coverage_width: WidthOption = None,
-    start: Annotated[str, typer.Option(help="'corner', 'center' or 'x,y' [m].")] = "center",
-    rule: RuleOption = "zigzag",
+    start: Annotated[str, typer.Option(help="'corner', 'center' or 'x,y' (m).")] = "center",
+    rule: RuleOption = Rule.ZIGZAG,
     out_dir: Annotated[Path | None, typer.Option(
         "--out", help="Run record directory; default runs/plan-<time>.")] = None,
     completion: Annotated[bool, typer.Option(
@@ -77,7 +77,6 @@ def plan(
 ) -> None:
     """Plan one robot's complete coverage of a map and write the run record."""
     robot = robot_spec(robot_radius, coverage_width)
-    check_rule(rule)
     start_value = guarded(lambda: parse_start(start))
     params = BinnParams()
     if out_dir is None:
@@ -100,7 +99,7 @@ def bench_plan(
     directory: Annotated[Path, typer.Argument(help="Folder searched for map YAML files.")],
     robot_radius: RadiusOption = 0.15,
     coverage_width: WidthOption = None,
-    rules: Annotated[str, typer.Option(help="Comma-separated rules.")] = ",".join(RULES),
+    rules: Annotated[str, typer.Option(help="Comma-separated rules.")] = ",".join(Rule),
     starts: Annotated[str, typer.Option(help="Comma-separated starts.")] = "corner,center",
     output: Annotated[Path | None, typer.Option(
         "--output", help="Also write the markdown table to this file.")] = None,
@@ -151,10 +150,10 @@ def decompose_command(
     map_path: MapOption = DEFAULT_MAP,
     robots: Annotated[int, typer.Option("--robots", help="Number of robots k.")] = 3,
     starts: Annotated[str | None, typer.Option(
-        help="'x,y;x,y;...' [m], one per robot; default: spread over the floor.")] = None,
+        help="'x,y;x,y;...' (m), one per robot; default: spread over the floor.")] = None,
     speeds: Annotated[str | None, typer.Option(
         help="Relative speeds '1,2,...', one per robot; default all 1.")] = None,
-    method: Annotated[str, typer.Option(help=f"{', '.join(METHODS)}.")] = "geodesic",
+    method: Annotated[Method, typer.Option(help="Decomposition method.")] = Method.GEODESIC,
     robot_radius: RadiusOption = 0.15,
     coverage_width: WidthOption = None,
     out_dir: Annotated[Path | None, typer.Option(
@@ -162,8 +161,6 @@ def decompose_command(
 ) -> None:
     """Split the reachable floor into balanced connected regions, one per robot."""
     robot = robot_spec(robot_radius, coverage_width)
-    if method not in METHODS:
-        fail(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if robots < 1:
         fail(f"--robots must be at least 1, got {robots}")
     starts_xy = guarded(lambda: parse_starts(starts)) if starts else None
@@ -172,8 +169,8 @@ def decompose_command(
         result = guarded(lambda: decompose_map(map_path, robot, robots, starts_xy,
                                                speed_values, method))
     table = Table(title=f"{map_path.name}: {robots} regions ({method})")
-    for column in ("robot", "start x,y [m]", "cells", "area [m2]", "share", "speed",
-                   "to region [m]", "whole"):
+    for column in ("robot", "start x,y (m)", "cells", "area (m2)", "share", "speed",
+                   "to region (m)", "whole"):
         table.add_column(column, justify="right")
     for row in region_rows(result):
         table.add_row(row["robot"], f"{row['start'][0]:.2f},{row['start'][1]:.2f}",
@@ -337,19 +334,30 @@ def _wait_for_interrupt() -> None:
 
 @app.command()
 def up(
-    robots: Annotated[int, typer.Option("--robots", help="Number of robots.")] = 3,
-    map_path: MapOption = DEFAULT_MAP,
-    robot_radius: RadiusOption = 0.15,
+    robots: Annotated[int | None, typer.Option(
+        "--robots", help="Number of robots (default 3).")] = None,
+    map_path: Annotated[Path | None, typer.Option(
+        "--map", help="ROS map_server YAML file (default: the bundled map).")] = None,
+    robot_radius: Annotated[float | None, typer.Option(
+        "--robot-radius", help="Robot radius in m (default 0.15).")] = None,
     coverage_width: WidthOption = None,
     starts: Annotated[str | None, typer.Option(
-        help="'x,y;x,y;...' [m], one per robot; default: spread over the floor.")] = None,
-    speed: Annotated[str, typer.Option(
-        help="Sim speed: a factor of real time, or 'max' (lockstep).")] = "max",
+        help="'x,y;x,y;...' in m, one per robot; default: spread over the floor.")] = None,
+    speed: Annotated[str | None, typer.Option(
+        help="Sim speed: a factor of real time, or 'max' (lockstep; the default).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the run's noise (default 0).")]
+        = None,
+    rule: Annotated[Rule | None, typer.Option(help="Next-cell rule (default zigzag).")]
+        = None,
+    method: Annotated[Method | None, typer.Option(
+        help="Decomposition method (default geodesic).")] = None,
+    max_sim_s: Annotated[float | None, typer.Option(
+        "--max-sim-s", help="Give up after this much sim time in s (default 36000).")] = None,
     out_dir: Annotated[Path | None, typer.Option(
         "--out", help="Run record directory; default runs/fleet-<time>.")] = None,
     config: Annotated[Path | None, typer.Option(
-        help="Scenario YAML (seed, method, rule, max_sim_s, sim: lidar/obstacles/faults).")]
-        = None,
+        help="Settings YAML (any of the options above, and sim: lidar/obstacles/faults); "
+             "flags given win over the file.")] = None,
     viewer: Annotated[bool, typer.Option(
         help="Watch live in Rerun: a native viewer, or the web viewer on loopback "
              "when there is no display.")] = False,
@@ -360,47 +368,44 @@ def up(
              "when neither --viewer nor --save is given.")] = True,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
-    import yaml
-
-    from fleet.core.fleet_scenario import FleetScenario
+    from fleet.core.fleet_scenario import (
+        FleetScenario,
+        RobotStart,
+        layered_config,
+        read_config_file,
+    )
     from fleet.core.fleet_world import build_world, spread_start_poses
     from fleet.run.up import supervise
-    from fleet.sim.scenario import sim_config_from_dict
-    from fleet.sim.sim_clock import parse_speed
 
     _interrupt_on_signals()
-    robot = robot_spec(robot_radius, coverage_width)
-    if robots < 1:
-        fail(f"--robots must be at least 1, got {robots}")
-    speed_value = guarded(lambda: parse_speed(speed))
-    extra: dict = {}
-    if config is not None:
-        try:
-            extra = yaml.safe_load(config.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            fail(f"{config}: cannot read the scenario ({str(exc).splitlines()[0]})")
-        if not isinstance(extra, dict):
-            fail(f"{config}: a scenario is a YAML mapping")
-        guarded(lambda: sim_config_from_dict(extra.get("sim")))
+    file_data = guarded(lambda: read_config_file(config)) if config is not None else {}
+    if config is not None and isinstance(file_data.get("map"), str):
+        file_data["map"] = str(config.parent / file_data["map"])  # relative to the file
+    flags = {"robots": robots, "map": str(map_path) if map_path else None,
+             "robot_radius_m": robot_radius, "coverage_width_m": coverage_width,
+             "starts": guarded(lambda: parse_starts(starts)) if starts else None,
+             "speed": speed.strip().lower() if speed else None, "seed": seed,
+             "rule": rule, "method": method, "max_sim_s": max_sim_s}
+    cfg = guarded(lambda: layered_config(file_data, str(config) if config else None, flags))
+    map_path = Path(cfg.map) if cfg.map else DEFAULT_MAP
+    robots = cfg.robots
+    robot = robot_spec(cfg.robot_radius_m, cfg.coverage_width_m)
     occ = guarded(lambda: load_map(map_path))
-    if starts:
-        poses = [(x, y, 0.0) for x, y in guarded(lambda: parse_starts(starts))]
+    if cfg.starts:
+        poses = [(x, y, 0.0) for x, y in cfg.starts]
         if len(poses) != robots:
-            fail(f"--robots {robots} needs {robots} starts, got {len(poses)}")
+            fail(f"{robots} robots need {robots} starts, got {len(poses)}")
         guarded(lambda: build_world(occ, robot, poses[0][:2]))
     else:
         world = guarded(lambda: build_world(occ, robot, "center"))
         poses = guarded(lambda: spread_start_poses(world, robots))
     out_dir = out_dir or Path("runs") / f"fleet-{datetime.now():%Y%m%d-%H%M%S}"
-    allowed = {"seed", "method", "rule", "max_sim_s", "sim"}
-    unknown = set(extra) - allowed
-    if unknown:
-        fail(f"{config}: unknown scenario keys {sorted(unknown)}; use {sorted(allowed)}")
     scenario = FleetScenario(
         fleet=f"f{os.getpid()}", map=str(map_path.resolve()),
-        robots={f"robot_{i + 1}": {"start": list(p)} for i, p in enumerate(poses)},
-        robot_radius_m=robot_radius, coverage_width_m=coverage_width, speed=speed_value,
-        out=str(out_dir.resolve()), **extra)
+        robots={f"robot_{i + 1}": RobotStart(start=p) for i, p in enumerate(poses)},
+        robot_radius_m=cfg.robot_radius_m, coverage_width_m=cfg.coverage_width_m,
+        speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
+        rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()))
     err.print(f"fleet of {robots} on {map_path.name}, run record {out_dir}")
     view_args: list[str] = []
     viewer_proc = web_url = None

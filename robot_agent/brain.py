@@ -24,6 +24,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from fleet.core.choices import Rule
 from fleet.core.completion import REACH_M
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
@@ -83,7 +84,7 @@ class AgentBrain:
     world: FleetWorld
     robot: str
     rank: int
-    rule: str = "zigzag"
+    rule: Rule = Rule.ZIGZAG
     params: BinnParams = field(default_factory=BinnParams)
     weights: ZigzagWeights = field(default_factory=ZigzagWeights)
     patience_ticks: int = 40
@@ -159,9 +160,10 @@ class AgentBrain:
         here = np.array([x, y])
         blocked = self.blocked_cells()
         while self.visits:
-            order = np.argsort([np.hypot(*(p[:2] - here)) for p in self.visits])
-            free = [int(i) for i in order
-                    if self.world.cell_of(*self.visits[int(i)][:2]) not in blocked]
+            points = np.array([p[:2] for p in self.visits])
+            order = np.argsort(np.hypot(*(points - here).T))
+            cells = self.world.cells_of(points)
+            free = [int(i) for i in order if int(cells[i]) not in blocked]
             if not free:
                 return None  # every pending point is near a peer: wait
             goal = self.visits.pop(free[0])

@@ -42,14 +42,16 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.choices import Rule
+from fleet.core.coverage_grid import CoverageGrid, Direction
 from fleet.core.geometry import shortcut_polyline
 from robot_agent.binn import BinnParams, activity_step, external_input, local_step_inplace
 
-RULES = ("zigzag", "yang-luo", "heuristic")
-DIRECTION_ANGLES = np.arange(8) * (np.pi / 4)  # E=0, NE=pi/4, N=pi/2, ... (rows grow down)
-E, NE, N, NW, W, SW, S, SE = range(8)
-LIN_2019_ORDER = (W, S, N, E, SE, NE, SW, NW)
+RULES = tuple(Rule)
+DIRECTION_ANGLES = np.arange(8) * (np.pi / 4)  # Direction k at k * pi / 4 (rows grow down)
+D = Direction
+LIN_2019_ORDER = (D.WEST, D.SOUTH, D.NORTH, D.EAST, D.SOUTH_EAST, D.NORTH_EAST, D.SOUTH_WEST,
+                  D.NORTH_WEST)
 
 
 
@@ -104,8 +106,8 @@ class PlannerState:
     covered: np.ndarray
     activity: np.ndarray
     heading: int = -1
-    lane_dir: int = E
-    shift_dir: int = N
+    lane_dir: int = Direction.EAST
+    shift_dir: int = Direction.NORTH
 
 
 @dataclass
@@ -117,7 +119,7 @@ class CoveragePlan:
     """
 
     cells: list[int]
-    rule: str
+    rule: Rule
     planning_s: float
     covered: np.ndarray = field(repr=False)
     escape_spans: list[tuple[int, int]] = field(default_factory=list)
@@ -127,19 +129,20 @@ class CoveragePlan:
         return len(self.escape_spans)
 
 
-def sweep_axis(grid: CoverageGrid) -> int:
-    """Lane direction (E for rows, S for columns) that needs fewer lanes over the cells."""
+def sweep_axis(grid: CoverageGrid) -> Direction:
+    """Lane direction (EAST for rows, SOUTH for columns) that needs fewer lanes."""
     occupied = grid.index >= 0
     row_runs = int((occupied[:, 1:] & ~occupied[:, :-1]).sum() + occupied[:, 0].sum())
     col_runs = int((occupied[1:, :] & ~occupied[:-1, :]).sum() + occupied[0, :].sum())
-    return E if row_runs <= col_runs else S
+    return Direction.EAST if row_runs <= col_runs else Direction.SOUTH
 
 
 def new_state(grid: CoverageGrid, start_cell: int, params: BinnParams,
-              covered: np.ndarray | None = None, lane_axis: int | None = None) -> PlannerState:
+              covered: np.ndarray | None = None,
+              lane_axis: Direction | None = None) -> PlannerState:
     """Planner state at ``start_cell`` (marked covered) with a settled landscape.
 
-    ``lane_axis`` (E for lanes along rows, S along columns) defaults to ``sweep_axis``.
+    ``lane_axis`` (EAST: lanes along rows, SOUTH: along columns) defaults to ``sweep_axis``.
     """
     covered = np.zeros(grid.n_cells, dtype=bool) if covered is None else covered.copy()
     covered[start_cell] = True
@@ -149,7 +152,7 @@ def new_state(grid: CoverageGrid, start_cell: int, params: BinnParams,
         covered=covered,
         activity=np.zeros(grid.shape),
         lane_dir=lane,
-        shift_dir=N if lane == E else E,
+        shift_dir=Direction.NORTH if lane == Direction.EAST else Direction.EAST,
     )
     inputs = lattice_inputs(grid, covered, (), params)
     for _ in range(3):
@@ -168,7 +171,7 @@ def lattice_inputs(grid: CoverageGrid, covered: np.ndarray, peers: Iterable[int]
     return external_input(blocked, covered_lattice, params.E)
 
 
-RULE_IDS = {"zigzag": 0, "yang-luo": 1, "heuristic": 2}
+RULE_IDS = {Rule.ZIGZAG: 0, Rule.YANG_LUO: 1, Rule.HEURISTIC: 2}  # the numba kernels' ids
 _ZIGZAG, _YANG_LUO, _HEURISTIC = 0, 1, 2
 _LIN_ORDER = np.array(LIN_2019_ORDER, dtype=np.int64)
 _ALL_DIRS = np.arange(8, dtype=np.int64)
@@ -374,7 +377,7 @@ def _store(state: PlannerState, memory: np.ndarray) -> None:
     state.cell, state.heading, state.lane_dir, state.shift_dir = (int(v) for v in memory)
 
 
-def choose_next(grid: CoverageGrid, state: PlannerState, rule: str, params: BinnParams,
+def choose_next(grid: CoverageGrid, state: PlannerState, rule: Rule, params: BinnParams,
                 peer_cells: Iterable[int] = (), weights: ZigzagWeights | None = None) -> int:
     """The neighbour cell to enter next by ``rule``, or -1 when no neighbour is uncovered."""
     weights = ZigzagWeights() if weights is None else weights
@@ -399,9 +402,9 @@ def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarra
     return [int(v) for v in path]
 
 
-def plan_coverage(grid: CoverageGrid, start_cell: int, rule: str = "zigzag",
+def plan_coverage(grid: CoverageGrid, start_cell: int, rule: Rule = Rule.ZIGZAG,
                   params: BinnParams | None = None, peer_cells: Iterable[int] = (),
-                  lane_axis: int | None = None,
+                  lane_axis: Direction | None = None,
                   weights: ZigzagWeights | None = None) -> CoveragePlan:
     """Plan until every reachable cell is covered (or only peer-blocked cells remain)."""
     weights = ZigzagWeights() if weights is None else weights

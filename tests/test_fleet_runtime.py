@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 import zenoh
@@ -24,7 +25,7 @@ from conftest import BUNDLED_MAP, SMALL_MAP
 from recordings import last_scalar, recording_contents
 
 from fleet import bus
-from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -56,7 +57,7 @@ def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP) -> FleetScen
     poses = spread_start_poses(world, k)
     return FleetScenario(fleet=f"t{os.getpid()}x{time.monotonic_ns() % 10**6}",
                          map=str(map_path), out=str(out),
-                         robots={f"robot_{i + 1}": {"start": list(p)}
+                         robots={f"robot_{i + 1}": RobotStart(start=p)
                                  for i, p in enumerate(poses)})
 
 
@@ -225,7 +226,7 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     assert record["completed"] is True
     check_recording(late, sorted(record["robots"]), record["metrics"]["coverage_pct"], 1e-9)
 
-    clean = FleetScenario(**{**scenario.__dict__, "fleet": f + "c", "out": str(clean_out)})
+    clean = msgspec.structs.replace(scenario, fleet=f + "c", out=str(clean_out))
     run_to_end(clean, clean_out)
     a = json.loads((clean_out / "run.json").read_text())["metrics"]
     b = json.loads((out / "run.json").read_text())["metrics"]
@@ -299,8 +300,7 @@ def test_a_paced_run_completes(tmp_path):
     """--speed 40: the simulator keeps to 40x real time without waiting for agents;
     their answers take effect when they arrive, and the run still completes."""
     out = tmp_path / "run"
-    scenario = scenario_for(out, k=2)
-    scenario.speed = 40.0
+    scenario = msgspec.structs.replace(scenario_for(out, k=2), speed=40.0)
     t0 = time.monotonic()
     run_to_end(scenario, out)
     result = check_record(out)

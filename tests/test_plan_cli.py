@@ -91,4 +91,4 @@ def test_bench_plan_rejects_a_folder_without_maps(tmp_path):
 def test_unknown_rule_is_a_clean_error(tmp_path):
     proc = run_fleet("plan", "--rule", "spiral", "--out", str(tmp_path / "r"))
     assert proc.returncode == 2
-    assert "unknown rule 'spiral'" in proc.stderr
+    assert "'spiral' is not one of" in proc.stderr and "Traceback" not in proc.stderr

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fleet.core.coverage_grid import Direction
 from fleet.core.floor import coverage_grid, prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
@@ -14,8 +15,6 @@ from fleet.core.metrics import path_length, turns_and_rotation
 from robot_agent.binn import BinnParams
 from robot_agent.planner import (
     RULES,
-    E,
-    S,
     advance,
     choose_next,
     escape_path,
@@ -74,7 +73,7 @@ def test_plan_is_deterministic():
     assert plan_coverage(grid, start_cell).cells == plan_coverage(grid, start_cell).cells
 
 
-@pytest.mark.parametrize(("axis", "lane_axis"), [(E, 1), (S, 0)])
+@pytest.mark.parametrize(("axis", "lane_axis"), [(Direction.EAST, 1), (Direction.SOUTH, 0)])
 def test_zigzag_sweeps_an_empty_room_in_straight_lanes(axis, lane_axis):
     occ = empty_room(62, 122)  # 3.0 m x 6.0 m inside, cells 0.294 m
     fl = prepare_floor(occ, RobotSpec(0.15), "corner")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
@@ -11,11 +12,13 @@ from checkers import colliding_points, to_pixel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fleet.core.choices import FaultKind
 from fleet.core.controller import ControllerParams, WaypointFollower
+from fleet.core.fleet_scenario import ScenarioError, SimSettings, decode_settings
 from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
 from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
 from fleet.sim.lidar import LidarSpec
-from fleet.sim.scenario import ScenarioError, sim_config_from_dict
+from fleet.sim.scenario import sim_config
 from fleet.sim.sim_clock import SimClock, parse_speed
 from fleet.sim.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
 
@@ -230,22 +233,27 @@ def test_bad_faults_and_starts_are_errors():
 
 
 def test_scenario_settings_and_their_errors():
-    config = sim_config_from_dict({
+    settings = decode_settings({
         "dt_s": 0.02, "lidar": {"beams": 90, "fov_deg": 270, "range_m": 5},
         "obstacles": [{"radius_m": 0.2, "waypoints": [[1, 2], [3, 2]], "speed_mps": 0.3}],
         "faults": [{"robot": "robot_2", "at_s": 30, "kind": "stall"}],
-    })
+    }, SimSettings, "s.yaml")
+    config = sim_config(settings)
     assert config.dt_s == 0.02 and config.lidar.beams == 90
     assert config.lidar.fov_rad == pytest.approx(1.5 * math.pi)
     assert config.obstacles[0].waypoints == ((1.0, 2.0), (3.0, 2.0))
-    assert config.faults[0] == Fault("robot_2", 30.0, "stall")
-    for bad, message in [({"dt_s": 0}, "dt_s must be > 0"),
-                         ({"lidar": {"beams": 0}}, "beams must be"),
-                         ({"obstacles": [{"radius_m": 0.2}]}, "waypoints must be"),
-                         ({"faults": [{"robot": "r", "at_s": 1, "kind": "explode"}]}, "kind"),
-                         ({"faults": [{"at_s": 1}]}, "robot must name")]:
-        with pytest.raises(ScenarioError, match=message):
-            sim_config_from_dict(bad)
+    assert config.faults[0] == Fault("robot_2", 30.0, FaultKind.STALL)
+    for bad, message in [({"dt_s": 0}, "s.yaml: dt_s: expected float >= 0.001"),
+                         ({"lidar": {"beams": 0}}, "lidar.beams: expected int >= 1"),
+                         ({"obstacles": [{"radius_m": 0.2}]},
+                          "s.yaml: obstacles[0]: object missing required field waypoints"),
+                         ({"faults": [{"robot": "r", "at_s": 1, "kind": "explode"}]},
+                          "faults[0].kind: invalid enum value 'explode'; choose one of die, "
+                          "stall"),
+                         ({"faults": [{"at_s": 1}]}, "missing required field robot"),
+                         ({"lidar": {"beams": 9, "colour": 1}}, "unknown field colour")]:
+        with pytest.raises(ScenarioError, match=re.escape(message)):
+            decode_settings(bad, SimSettings, "s.yaml")
 
 
 def test_clock_paces_sim_time():

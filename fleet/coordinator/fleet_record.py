@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from fleet.coordinator.coverage_book import CoverageBook
@@ -69,7 +70,8 @@ def write_fleet_record(out: Path, scenario: FleetScenario, world: FleetWorld,
         coverage_width_m=world.floor.robot.width_m,
         robots={r: {"start": list(scenario.start(r))} for r in scenario.robot_ids},
         params={"mode": "fleet", "rule": scenario.rule, "method": scenario.method,
-                "speed": scenario.speed, "seed": scenario.seed, "sim": scenario.sim,
+                "speed": scenario.speed, "seed": scenario.seed,
+                "sim": msgspec.to_builtins(scenario.sim),
                 "lost": sorted(set(scenario.robot_ids) - book.alive)},
         metrics=metrics, completed=completed)
     write_trajectories(out / "trajectories.csv",

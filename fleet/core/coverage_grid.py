@@ -17,6 +17,7 @@ shortest paths, so the cell graph is connected whenever the floor is.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 
 import numba
 import numpy as np
@@ -24,6 +25,21 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
+
+
+class Direction(IntEnum):
+    """The 8 lattice moves, counter-clockwise from east in 45 degree steps (k * pi / 4);
+    the value indexes ``DIRECTIONS`` and ``CoverageGrid.neighbours``."""
+
+    EAST = 0
+    NORTH_EAST = 1
+    NORTH = 2
+    NORTH_WEST = 3
+    WEST = 4
+    SOUTH_WEST = 5
+    SOUTH = 6
+    SOUTH_EAST = 7
+
 
 # Direction k -> (d_row, d_col) in the block lattice; image rows grow downwards.
 DIRECTIONS = np.array(

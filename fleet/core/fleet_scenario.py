@@ -1,36 +1,153 @@
-"""The resolved scenario every fleet process reads: one JSON file, written by `fleet up`.
+"""A fleet run's settings as typed records: what a user writes, and what every process reads.
 
-    {"fleet": "f1234", "map": "/abs/map.yaml", "robot_radius_m": 0.15,
-     "coverage_width_m": 0.3, "robots": {"robot_1": {"start": [x, y, theta]}, ...},
-     "speed": null, "seed": 0, "method": "geodesic", "rule": "zigzag",
-     "max_sim_s": 36000, "sim": {...fleet.sim.scenario...}, "out": "/abs/run/dir"}
+Two layers (``fleet up``): a YAML file (``--config``), then the flags given on the
+command line, which win::
 
-``speed`` null runs the simulator in lockstep as fast as possible, a number paces it
-at that factor of real time.
+    robots: 3
+    map: configs/maps/aws_small_house/aws_small_house.yaml
+    robot_radius_m: 0.15
+    coverage_width_m: 0.3           # default 2 x robot radius
+    starts: [[1.0, 2.0], [3.0, 2.0], [5.0, 2.0]]   # default: spread over the floor
+    speed: max                      # or a factor of real time
+    seed: 0
+    method: geodesic                # decomposition.Method
+    rule: zigzag                    # fleet.core.choices.Rule
+    max_sim_s: 36000
+    sim:
+      dt_s: 0.05
+      lidar: {beams: 180, fov_deg: 360, range_m: 8.0, noise_std_m: 0.01}
+      odometry_noise: {speed_rel: 0.01, turn_rate_rps: 0.005}
+      obstacles:
+        - {radius_m: 0.2, waypoints: [[1.0, 2.0], [4.0, 2.0]], speed_mps: 0.3,
+           appear_s: 10, loop: true}
+      faults:
+        - {robot: robot_2, at_s: 30, kind: die}     # or kind: stall
+
+``fleet up`` resolves them into one ``FleetScenario`` (JSON, ``scenario.json`` in the run
+directory) that the coordinator, simulator, agents and viewer read.  Both are msgspec
+structs: types, ranges and enum values are checked on decoding, unknown keys refused,
+and a bad value gets one line naming the key (``ScenarioError``).
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
+import msgspec
+
+from decomposition import Method
+from fleet.core.choices import FaultKind, Rule
 from fleet.core.footprint import RobotSpec
 
+# Bounds: a value outside is a typo or would not finish (see README "Limits").
+Finite = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]  # NaN and inf refused
+NonNegative = Annotated[float, msgspec.Meta(ge=0, le=1e6)]
+Positive = Annotated[float, msgspec.Meta(gt=0, le=1e6)]
+RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
+MAX_ROBOTS = 64
+MAX_SPEED = 1000.0  # paced runs faster than this are `speed: max`
+MIN_RADIUS_M, MAX_RADIUS_M = 0.02, 2.0
+Radius = Annotated[float, msgspec.Meta(ge=MIN_RADIUS_M, le=MAX_RADIUS_M)]
+Speed = Annotated[float, msgspec.Meta(gt=0, le=MAX_SPEED)] | Literal["max"]
+Seed = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
+MaxSimS = Annotated[float, msgspec.Meta(gt=0, le=1e7)]
 
-@dataclass
-class FleetScenario:
-    fleet: str
+
+class ScenarioError(ValueError):
+    """A scenario value that cannot be used; the message names the file and key."""
+
+
+class Settings(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    """Base of the scenario records: unknown keys are an error, not ignored."""
+
+
+class LidarSettings(Settings):
+    """Every robot's lidar: ``beams`` rays over ``fov_deg`` [deg] up to ``range_m`` [m],
+    Gaussian range noise ``noise_std_m`` [m]."""
+
+    beams: Annotated[int, msgspec.Meta(ge=1, le=4096)] = 180
+    fov_deg: Annotated[float, msgspec.Meta(gt=0, le=360)] = 360.0
+    range_m: Annotated[float, msgspec.Meta(gt=0, le=100)] = 8.0
+    noise_std_m: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+
+
+class OdometryNoise(Settings):
+    """Standard deviations: relative speed noise, turn-rate noise [rad/s]."""
+
+    speed_rel: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+    turn_rate_rps: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+
+
+class ObstacleSettings(Settings):
+    """A moving disc: appears at ``appear_s`` [s], walks ``waypoints`` [m] at
+    ``speed_mps`` [m/s], back to the start when ``loop``."""
+
+    radius_m: Annotated[float, msgspec.Meta(gt=0, le=10)]
+    waypoints: Annotated[list[tuple[Finite, Finite]], msgspec.Meta(min_length=1,
+                                                                      max_length=10_000)]
+    speed_mps: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+    appear_s: NonNegative = 0.0
+    loop: bool = False
+
+
+class FaultSettings(Settings):
+    """At ``at_s`` [s] the body of ``robot`` dies or stalls."""
+
+    robot: RobotId
+    at_s: NonNegative
+    kind: FaultKind = FaultKind.DIE
+
+
+class SimSettings(Settings):
+    """The simulator's world beyond the map: step, sensors, noise, obstacles, faults."""
+
+    dt_s: Annotated[float, msgspec.Meta(ge=0.001, le=1.0)] = 0.05
+    lidar: LidarSettings | None = None
+    odometry_noise: OdometryNoise = OdometryNoise()
+    obstacles: Annotated[list[ObstacleSettings], msgspec.Meta(max_length=1000)] = []
+    faults: Annotated[list[FaultSettings], msgspec.Meta(max_length=1000)] = []
+
+
+class FleetConfig(Settings):
+    """What a user sets for ``fleet up`` (file, then flags); see the module docstring."""
+
+    robots: Annotated[int, msgspec.Meta(ge=1, le=MAX_ROBOTS)] = 3
+    map: str | None = None  # None: the bundled map
+    robot_radius_m: Radius = 0.15
+    coverage_width_m: Positive | None = None
+    starts: list[tuple[Finite, Finite]] | None = None
+    speed: Speed = "max"
+    seed: Seed = 0
+    method: Method = Method.GEODESIC
+    rule: Rule = Rule.ZIGZAG
+    max_sim_s: MaxSimS = 36_000.0
+    sim: SimSettings = SimSettings()
+
+
+class RobotStart(Settings):
+    start: tuple[Finite, Finite, Finite]  # x [m], y [m], theta [rad]
+
+
+class FleetScenario(Settings):
+    """The resolved run every fleet process reads (``scenario.json``).
+
+    ``speed`` None runs the simulator in lockstep as fast as possible, a number paces it
+    at that factor of real time."""
+
+    fleet: Annotated[str, msgspec.Meta(min_length=1, max_length=64,
+                                       pattern=r"^[A-Za-z0-9_-]+$")]
     map: str
-    robots: dict[str, dict]
-    robot_radius_m: float = 0.15
-    coverage_width_m: float | None = None
-    speed: float | None = None
-    seed: int = 0
-    method: str = "geodesic"
-    rule: str = "zigzag"
-    max_sim_s: float = 36_000.0
-    sim: dict = field(default_factory=dict)
+    robots: Annotated[dict[RobotId, RobotStart], msgspec.Meta(min_length=1,
+                                                              max_length=MAX_ROBOTS)]
+    robot_radius_m: Radius = 0.15
+    coverage_width_m: Positive | None = None
+    speed: Annotated[float, msgspec.Meta(gt=0, le=MAX_SPEED)] | None = None
+    seed: Seed = 0
+    method: Method = Method.GEODESIC
+    rule: Rule = Rule.ZIGZAG
+    max_sim_s: MaxSimS = 36_000.0
+    sim: SimSettings = SimSettings()
     out: str = "runs/fleet"
 
     @property
@@ -42,32 +159,89 @@ class FleetScenario:
         return sorted(self.robots)
 
     def start(self, robot: str) -> tuple[float, float, float]:
-        x, y, theta = self.robots[robot]["start"]
-        return float(x), float(y), float(theta)
+        return self.robots[robot].start
 
     def save(self, path: Path) -> None:
-        path.write_text(json.dumps(asdict(self), indent=2) + "\n")
+        path.write_text(msgspec.json.format(msgspec.json.encode(self).decode()) + "\n")
+
+
+CHOICES = {"rule": Rule, "method": Method, "kind": FaultKind}
+
+
+def _problem(exc: msgspec.ValidationError) -> tuple[str, str]:
+    """msgspec's ``Expected `int`, got `str` - at `$.seed``` as (``seed``, ``expected
+    int, got str``), with the choices where the value must be one of a few."""
+    text = str(exc).replace("`", "")
+    if " - at " not in text:
+        return "top level", text[0].lower() + text[1:]
+    detail, _, where = text.rpartition(" - at ")
+    path = where.removeprefix("$").lstrip(".") or "top level"
+    detail = detail[0].lower() + detail[1:]
+    leaf = path.rsplit(".", 1)[-1].split("[")[0]
+    if leaf in CHOICES and "enum" in detail:
+        detail += f"; choose one of {', '.join(str(c) for c in CHOICES[leaf])}"
+    elif leaf == "speed":
+        detail = f"must be a factor of real time, 0 < speed <= {MAX_SPEED:g}, or max"
+    return path, detail
+
+
+def decode_settings(data: object, kind: type[msgspec.Struct], source: str) -> msgspec.Struct:
+    """``data`` (plain dicts and lists) as ``kind``; ScenarioError naming ``source`` and key.
+
+    YAML 1.1 reads ``1e-9`` as a string, so numbers written as strings are accepted
+    (``strict=False``); anything else must have its type."""
+    try:
+        return msgspec.convert(data, kind, strict=False)
+    except msgspec.ValidationError as exc:
+        path, detail = _problem(exc)
+        raise ScenarioError(f"{source}: {path}: {detail}") from None
+
+
+def read_config_file(path: Path) -> dict:
+    """A ``fleet up`` YAML file as a mapping (checked later, merged with the flags)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: config file does not exist") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ScenarioError(f"{path}: cannot read the config "
+                            f"({str(exc).splitlines()[0]})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: a config file is a YAML mapping of settings")
+    return data
+
+
+def layered_config(file_data: dict, file_name: str | None, flags: dict) -> FleetConfig:
+    """The file's settings, then the flags given (None: not given), as one FleetConfig.
+
+    An error names the flag when the bad value came from one, else the file."""
+    given = {k: v for k, v in flags.items() if v is not None}
+    for key, value in given.items():
+        try:
+            msgspec.convert({key: value}, FleetConfig, strict=False)
+        except msgspec.ValidationError as exc:
+            _, detail = _problem(exc)
+            raise ScenarioError(f"--{key.replace('_', '-')} {value!r}: {detail}") from None
+    return decode_settings({**file_data, **given}, FleetConfig, file_name or "settings")
 
 
 def load_fleet_scenario(path: str | Path) -> FleetScenario:
-    """Read a scenario JSON file; ValueError with a one-line reason on bad input."""
+    """Read a resolved scenario JSON file; ScenarioError with a one-line reason."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = path.read_bytes()
     except FileNotFoundError:
-        raise ValueError(f"{path}: scenario file does not exist") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: scenario cannot be read ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a scenario is a JSON object")
+        raise ScenarioError(f"{path}: scenario file does not exist") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: scenario cannot be read ({exc})") from None
     try:
-        scenario = FleetScenario(**data)
-    except TypeError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    if not scenario.robots:
-        raise ValueError(f"{path}: the scenario names no robots")
-    for rid, spec in scenario.robots.items():
-        start = spec.get("start") if isinstance(spec, dict) else None
-        if not (isinstance(start, list) and len(start) == 3):
-            raise ValueError(f"{path}: robot {rid} needs a start [x, y, theta]")
-    return scenario
+        return msgspec.json.decode(data, type=FleetScenario)
+    except msgspec.ValidationError as exc:
+        where, detail = _problem(exc)
+        raise ScenarioError(f"{path}: {where}: {detail}") from None
+    except msgspec.DecodeError as exc:
+        raise ScenarioError(f"{path}: not a scenario JSON file ({exc})") from None

@@ -15,27 +15,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fleet.core.choices import Rule
 from fleet.core.completion import complete_floor, completion_candidates
-from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.coverage_grid import CoverageGrid, Direction
 from fleet.core.floor import Floor, coverage_grid
 from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.core.metrics import coverage_metrics, overlap_pct
 from fleet.core.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
-from robot_agent.planner import CoveragePlan, E, S, plan_coverage, plan_polyline
+from robot_agent.planner import CoveragePlan, plan_coverage, plan_polyline
 
 # Completion adds a visit point only where it sweeps at least this share of a cell, and
 # only when the new floor is at least MIN_YIELD x the band its detour adds.
 MIN_GAIN_CELLS = 0.05
 MIN_YIELD = 0.3
-ZIGZAG_TRIES = (((0.0, 0.0), E), ((0.0, 0.0), S), ((0.5, 0.5), E), ((0.5, 0.5), S))
+EAST, SOUTH = Direction.EAST, Direction.SOUTH
+ZIGZAG_TRIES = (((0.0, 0.0), EAST), ((0.0, 0.0), SOUTH), ((0.5, 0.5), EAST), ((0.5, 0.5), SOUTH))
 
 
 @dataclass
 class OfflinePlan:
     """The result of ``plan_offline`` (lattice pixel units unless a name says otherwise)."""
 
-    rule: str
+    rule: Rule
     grid: CoverageGrid
     cell_plan: CoveragePlan
     path_px: np.ndarray
@@ -66,11 +68,11 @@ def _path_cost(fl: Floor, path_px: np.ndarray) -> float:
     return m["redundancy"] + (100.0 - m["coverage_pct"]) / 100.0
 
 
-def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = None,
+def plan_offline(fl: Floor, rule: Rule = Rule.ZIGZAG, params: BinnParams | None = None,
                  completion: bool = True, tries: int | None = None) -> OfflinePlan:
     """Plan a complete-coverage path for one robot over ``fl`` (steps 1-4 of the recipe)."""
     t0 = time.perf_counter()
-    options = ZIGZAG_TRIES if rule == "zigzag" else (((0.0, 0.0), None),)
+    options = ZIGZAG_TRIES if rule == Rule.ZIGZAG else (((0.0, 0.0), None),)
     options = options[: tries if tries is not None else len(options)]
     best: OfflinePlan | None = None
     best_cost = np.inf
@@ -93,7 +95,7 @@ def plan_offline(fl: Floor, rule: str = "zigzag", params: BinnParams | None = No
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0
         if cost < best_cost:
             best_cost = cost
-            axis_name = {E: "rows", S: "columns", None: "none"}[axis]
+            axis_name = {EAST: "rows", SOUTH: "columns", None: "none"}[axis]
             best = OfflinePlan(rule, grid, cell_plan, path, added, axis_name, shift, 0.0,
                                len(options))
     assert best is not None
@@ -115,7 +117,7 @@ def warm_up() -> None:
     classes[:, [0, -1]] = OCCUPIED
     classes[8:16, 14] = OCCUPIED
     fl = prepare_floor(OccupancyMap(classes, 0.05, (0.0, 0.0, 0.0)), RobotSpec(0.1), "corner")
-    for rule in ("zigzag", "yang-luo", "heuristic"):
+    for rule in Rule:
         plan = plan_offline(fl, rule, tries=1)
         plan_metrics(fl, plan, trajectory_of(fl, plan))
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fleet.core.choices import Rule
 from fleet.core.floor import Floor, prepare_floor
 from fleet.core.footprint import RobotSpec, coverage_radius_px
 from fleet.core.maps import load_map
@@ -54,7 +55,7 @@ class PlanResult:
 
 
 def plan_map(map_path: Path, robot: RobotSpec, start: str | tuple[float, float],
-             rule: str = "zigzag", params: BinnParams | None = None,
+             rule: Rule = Rule.ZIGZAG, params: BinnParams | None = None,
              completion: bool = True) -> PlanResult:
     """Load a map, plan one robot's coverage and measure it."""
     warm_up()
@@ -63,7 +64,7 @@ def plan_map(map_path: Path, robot: RobotSpec, start: str | tuple[float, float],
     return plan_on_floor(fl, rule, params, completion, time.perf_counter() - t0)
 
 
-def plan_on_floor(fl: Floor, rule: str, params: BinnParams | None = None,
+def plan_on_floor(fl: Floor, rule: Rule, params: BinnParams | None = None,
                   completion: bool = True, setup_s: float = 0.0) -> PlanResult:
     """Plan one robot's coverage of a prepared floor and measure it."""
     t0 = time.perf_counter()
@@ -131,7 +132,7 @@ BENCH_COLUMNS = (
 )
 
 
-def bench_row(map_name: str, start: str, rule: str, result: PlanResult) -> dict:
+def bench_row(map_name: str, start: str, rule: Rule, result: PlanResult) -> dict:
     return {"map": map_name, "start": start, "rule": rule, **result.metrics,
             "wall_s": result.wall_s}
 

@@ -14,8 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from decomposition import Method
 from fleet.bus import AckMsg, EventMsg, RouteMsg, TrajectoryMsg
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.core.choices import Rule
 from fleet.core.fleet_world import FleetWorld
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Simulator
@@ -85,8 +87,8 @@ class PolicyInProcess:
 
 
 def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, float, float]],
-              seed: int = 0, max_sim_s: float = 36_000.0, rule: str = "zigzag",
-              method: str = "geodesic") -> FleetResult:
+              seed: int = 0, max_sim_s: float = 36_000.0, rule: Rule = Rule.ZIGZAG,
+              method: Method = Method.GEODESIC) -> FleetResult:
     """Cover the world's floor with the simulator's robots; stop when done or at max_sim_s.
 
     Once every cell is covered the floor the paths missed is handed out as visit points

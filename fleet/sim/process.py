@@ -19,7 +19,7 @@ from fleet import bus
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.maps import load_map
 from fleet.sim.lockstep import FleetStepper, run_lockstep
-from fleet.sim.scenario import sim_config_from_dict
+from fleet.sim.scenario import sim_config
 from fleet.sim.sim_clock import SimClock
 from fleet.sim.simulator import SimRobot, Simulator
 
@@ -160,7 +160,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     occ = load_map(scenario.map)  # (1)
     robots = scenario.robot_ids
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots},
-                    sim_config_from_dict(scenario.sim))
+                    sim_config(scenario.sim))
     stepper = FleetStepper(sim, {r: scenario.start(r) for r in robots}, scenario.seed)
     with zenoh.open(bus.session_config("client", connect=connect)) as session:
         agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)

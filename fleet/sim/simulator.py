@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from fleet.core.choices import FaultKind
 from fleet.core.footprint import blocked_with_border
 from fleet.core.geometry import segment_is_clear
 from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
@@ -64,11 +65,12 @@ class Fault:
 
     robot: str
     at_s: float
-    kind: str = "die"
+    kind: FaultKind = FaultKind.DIE
 
     def __post_init__(self) -> None:
-        if self.kind not in ("stall", "die"):
-            raise ValueError(f"fault kind must be 'stall' or 'die', got {self.kind!r}")
+        if self.kind not in tuple(FaultKind):
+            kinds = ", ".join(FaultKind)
+            raise ValueError(f"fault kind must be one of {kinds}, got {self.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -248,7 +250,7 @@ class Simulator:
         for fault in self.config.faults:
             st = self.states[fault.robot]
             if fault.at_s <= t_next and st.alive:
-                if fault.kind == "die":
+                if fault.kind == FaultKind.DIE:
                     st.alive = False
                 else:
                     st.stalled = True

@@ -1,0 +1,24 @@
+"""The named choices of a run: the planner's next-cell rule and the simulator's fault kinds.
+
+They live in the core because the scenario (``fleet.core.fleet_scenario``) names them
+and every room reads the scenario; the planner and the simulator give them meaning.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Rule(StrEnum):
+    """Next-cell rule of the BINN planner (``robot_agent.planner``)."""
+
+    ZIGZAG = "zigzag"  # boustrophedon lanes, boundary first (this project's default)
+    YANG_LUO = "yang-luo"  # argmax activity + turn term (Yang & Luo 2004)
+    HEURISTIC = "heuristic"  # first uncovered neighbour in a fixed order (Lin 2019)
+
+
+class FaultKind(StrEnum):
+    """What a simulator fault does to a robot's body."""
+
+    DIE = "die"  # stops for good; its agent is lost to the fleet
+    STALL = "stall"  # stands still from then on, its agent keeps talking
