@@ -59,21 +59,37 @@ class WaypointFollower:
     index: int = 0
     turning: bool = True
 
+    def __post_init__(self) -> None:
+        self.waypoints = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
+        self._xy = [(float(a), float(b)) for a, b in self.waypoints]  # fast per-tick reads
+
+    def extend(self, points: np.ndarray) -> None:
+        """Append waypoints (N, 2) [m] to the chain."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        self.waypoints = np.vstack([self.waypoints, points])
+        self._xy += [(float(a), float(b)) for a, b in points]
+
     @property
     def done(self) -> bool:
-        return self.index >= len(self.waypoints)
+        return self.index >= len(self._xy)
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """The waypoint being approached [m]."""
+        return self._xy[self.index]
 
     def _run_end(self, x: float, y: float) -> float:
         """Distance [m] along the straight run that starts at the current waypoint."""
-        pts = self.waypoints
-        s = math.hypot(pts[self.index, 0] - x, pts[self.index, 1] - y)
-        heading = math.atan2(pts[self.index, 1] - y, pts[self.index, 0] - x)
+        pts = self._xy
+        tx, ty = pts[self.index]
+        s = math.hypot(tx - x, ty - y)
+        heading = math.atan2(ty - y, tx - x)
         for k in range(self.index + 1, len(pts)):
-            step = pts[k] - pts[k - 1]
-            length = math.hypot(step[0], step[1])
+            dx, dy = pts[k][0] - pts[k - 1][0], pts[k][1] - pts[k - 1][1]
+            length = math.hypot(dx, dy)
             if length < 1e-9:
                 continue
-            if abs(wrap_angle(math.atan2(step[1], step[0]) - heading)) > self.params.straight_rad:
+            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > self.params.straight_rad:
                 break
             s += length
         return s
@@ -84,7 +100,7 @@ class WaypointFollower:
         p = self.params
         lim = p.limits
         while not self.done:
-            tx, ty = self.waypoints[self.index]
+            tx, ty = self._xy[self.index]
             d = math.hypot(tx - x, ty - y)
             if d <= p.position_tolerance_m:
                 self.index += 1
@@ -93,7 +109,7 @@ class WaypointFollower:
             break
         if self.done:
             return 0.0, 0.0
-        tx, ty = self.waypoints[self.index]
+        tx, ty = self._xy[self.index]
         d = math.hypot(tx - x, ty - y)
         error = wrap_angle(math.atan2(ty - y, tx - x) - theta)
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
@@ -112,6 +128,6 @@ class WaypointFollower:
         return speed, turn
 
     def _needs_turn(self, x: float, y: float, theta: float) -> bool:
-        tx, ty = self.waypoints[self.index]
+        tx, ty = self._xy[self.index]
         error = wrap_angle(math.atan2(ty - y, tx - x) - theta)
         return abs(error) > self.params.heading_tolerance_rad

@@ -87,7 +87,7 @@ class RobotBase:
             # reported why, or will: the agent hears of it then.
             if self.follower is not None and not self.follower.done:
                 self.route_id = route_id
-                self.follower.waypoints = np.vstack([self.follower.waypoints, points])
+                self.follower.extend(points)
             return
         self.route_id = route_id
         self.no_progress = 0
@@ -146,7 +146,7 @@ class RobotBase:
                 return self._drop(EventKind.BLOCKED)
             return (0.0, command[1] if abs(v) < 1e-6 else 0.0), None
         index = self.follower.index
-        tx, ty = self.follower.waypoints[index]
+        tx, ty = self.follower.target
         dist = math.hypot(tx - x, ty - y)
         turning = abs(omega) > 1e-3 and abs(v) < 1e-3
         if index != self.last_index:

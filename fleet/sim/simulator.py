@@ -135,7 +135,7 @@ class Simulator:
         self.config = config if config is not None else SimConfig()
         self.blocked_padded = blocked_with_border(occ.free)
         # Distance [px] from each (padded) pixel centre to the nearest blocked one: a
-        # motion far from every wall needs no exact check (see _surely_clear).
+        # motion far from every wall needs no exact check (see _far_from_walls).
         self._wall_distance_px = ndimage.distance_transform_edt(~self.blocked_padded)
         ox, oy, yaw = occ.origin
         self._frame = (ox, oy, math.cos(yaw), math.sin(yaw), occ.resolution_m, occ.shape[0])
@@ -148,6 +148,8 @@ class Simulator:
         self._rng = np.random.default_rng(0)
         self._obstacle_s = np.zeros(len(self.config.obstacles))
         self._obstacle_on = np.zeros(len(self.config.obstacles), dtype=bool)
+        self._obstacles_now: list[tuple[str, float, float, float]] = []  # this step's
+        self._radius = {rid: spec.radius_m for rid, spec in self.robots.items()}
         self._paths = []
         for ob in self.config.obstacles:
             pts = np.asarray(ob.waypoints, dtype=float).reshape(-1, 2)
@@ -166,16 +168,22 @@ class Simulator:
         v = -s * dx + c * dy
         return height - v / res, u / res
 
-    def _wall_clear(self, a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:
+    def _far_from_walls(self, a: tuple[float, float], reach_m: float) -> bool:
+        """True when no wall lies within ``reach_m`` [m] of ``a`` (a conservative test on
+        the distance transform; False means: check exactly)."""
         ar, ac = self._to_px(*a)
-        res = self._frame[4]
-        reach_px = (radius_m + math.hypot(b[0] - a[0], b[1] - a[1])) / res
         i, j = math.floor(ar) + 1, math.floor(ac) + 1
         h, w = self._wall_distance_px.shape
         # A point lies within sqrt(2)/2 px of its pixel's centre and a blocked square
         # within sqrt(2)/2 px of its own: farther than reach + 1.5 px, nothing can touch.
-        if 0 <= i < h and 0 <= j < w and self._wall_distance_px[i, j] > reach_px + 1.5:
+        return (0 <= i < h and 0 <= j < w
+                and self._wall_distance_px[i, j] > reach_m / self._frame[4] + 1.5)
+
+    def _wall_clear(self, a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:
+        if self._far_from_walls(a, radius_m + math.hypot(b[0] - a[0], b[1] - a[1])):
             return True
+        res = self._frame[4]
+        ar, ac = self._to_px(*a)
         br, bc = self._to_px(*b)
         return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc, radius_m / res))
 
@@ -206,12 +214,11 @@ class Simulator:
         return out
 
     def _bodies_except(self, robot_id: str) -> list[tuple[str, float, float, float]]:
-        """(name, x [m], y [m], radius [m]) of every other body present now."""
-        bodies = [(rid, st.x, st.y, self.robots[rid].radius_m)
+        """(name, x [m], y [m], radius [m]) of every other body present now: the robots
+        where they are at this moment of the step, then the obstacles."""
+        bodies = [(rid, st.x, st.y, self._radius[rid])
                   for rid, st in self.states.items() if rid != robot_id]
-        bodies += [(f"obstacle {i}", float(c[0]), float(c[1]), r)
-                   for i, c, r in self.obstacle_positions()]
-        return bodies
+        return bodies + self._obstacles_now
 
     # -- API --------------------------------------------------------------------------
     def reset(self, seed: int, starts: dict[str, tuple[float, float, float]]
@@ -280,14 +287,16 @@ class Simulator:
         # The arc lies within its sagitta of the chord: check the chord with that margin.
         sagitta = abs(v * dt) * min(abs(w * dt), math.pi) / 8
         radius = spec.radius_m + sagitta + CONTACT_GAP_M
-        if not self._wall_clear(a, a, radius):
+        step_m = math.hypot(x1 - st.x, y1 - st.y)
+        near_wall = not self._far_from_walls(a, radius + step_m)  # else both checks pass
+        if near_wall and not self._wall_clear(a, a, radius):
             # Already this close (stopped at contact, then the arc margin): it may leave
             # or slide, but get no closer than it is.
             radius = self._wall_clearance(a, spec.radius_m, radius)
         stop = 1.0
         hit = ""
-        if math.hypot(x1 - st.x, y1 - st.y) > 0:
-            if not self._wall_clear(a, b, radius):
+        if step_m > 0:
+            if near_wall and not self._wall_clear(a, b, radius):
                 lo, hi = 0.0, 1.0
                 for _ in range(30):
                     mid = 0.5 * (lo + hi)
@@ -299,7 +308,7 @@ class Simulator:
                 stop, hit = lo, "wall"
             d0, d1 = b[0] - a[0], b[1] - a[1]
             dd = d0 * d0 + d1 * d1
-            for name, cx, cy, r_other in self._bodies_except(st.robot):
+            for name, cx, cy, r_other in self._bodies_except(st.robot):  # robots, obstacles
                 reach = radius + r_other
                 rel0, rel1 = a[0] - cx, a[1] - cy
                 bq = rel0 * d0 + rel1 * d1
@@ -350,6 +359,8 @@ class Simulator:
                 continue  # wait (or do not appear yet) rather than push into a robot
             self._obstacle_s[i] = s_new
             self._obstacle_on[i] = True
+        self._obstacles_now = [(f"obstacle {i}", float(c[0]), float(c[1]), r)
+                               for i, c, r in self.obstacle_positions()]
 
     def _sense(self) -> None:
         for rid, st in self.states.items():
