@@ -16,7 +16,7 @@ setup: $(BIN)/fleet
 
 # The main job on the bundled map, headless; leaves a run record and recording in runs/demo.
 demo: setup
-	$(BIN)/fleet up --robots 3 --out runs/demo
+	$(BIN)/fleet up --robots 3 --out runs/demo --force
 
 lint: setup
 	$(BIN)/ruff check .

@@ -301,9 +301,52 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+PARENT_ENV = "FLEET_PARENT_PID"  # set by `fleet up` for the parts it starts
+
+
+def exit_with_parent(poll_s: float = 1.0) -> None:
+    """When started by `fleet up` (``PARENT_ENV`` names its pid), send this process
+    SIGTERM once that parent is gone, so that a killed `fleet up` leaves nothing behind."""
+    import os
+    import signal
+
+    parent = os.environ.get(PARENT_ENV, "")
+    if not parent.isdigit():
+        return
+
+    def watch() -> None:
+        while True:
+            try:
+                os.kill(int(parent), 0)
+            except ProcessLookupError:
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            except PermissionError:
+                pass  # alive, someone else's (a recycled pid): keep watching
+            threading.Event().wait(poll_s)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+CONNECT_ATTEMPT_MS = 1000  # a client tries the router this long, then looks at its stop
+
+
+def check_endpoint(endpoint: str) -> str:
+    """``endpoint`` when zenoh can parse it, else ValueError with one line."""
+    import zenoh
+
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([endpoint]))
+    except zenoh.ZError:
+        raise ValueError(f"{endpoint!r} is not a zenoh endpoint; write <protocol>/<address>, "
+                         "e.g. tcp/127.0.0.1:7447") from None
+    return endpoint
+
+
 def session_config(mode: str, listen: list[str] | None = None,
                    connect: list[str] | None = None, lease_ms: int = 3000):
-    """A zenoh config: multicast scouting off, a short lease, clients wait for the router."""
+    """A zenoh config: multicast scouting off, a short lease; a client's open gives up
+    after CONNECT_ATTEMPT_MS (``open_client`` tries again until it is stopped)."""
     import zenoh
 
     conf = zenoh.Config()
@@ -312,8 +355,27 @@ def session_config(mode: str, listen: list[str] | None = None,
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
-        conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5("connect/timeout_ms", str(CONNECT_ATTEMPT_MS))
+        conf.insert_json5("connect/exit_on_failure", "true")
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     return conf
+
+
+def open_client(connect: list[str], stop: threading.Event, log, what: str = "the coordinator"):
+    """A client session to the router at ``connect``, tried again every second (saying
+    so in the log) until it connects; None when ``stop`` is set first (Ctrl-C, SIGTERM)."""
+    import zenoh
+
+    for endpoint in connect:
+        check_endpoint(endpoint)
+    said = False
+    while not stop.is_set():
+        try:
+            return zenoh.open(session_config("client", connect=connect))
+        except zenoh.ZError:
+            if not said:
+                log.info("waiting for %s at %s (Ctrl-C to stop)", what, ", ".join(connect))
+                said = True
+    return None

@@ -11,6 +11,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -21,6 +22,7 @@ from fleet.core.errors import err, fail, guarded
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import MapError, load_map
+from fleet.core.run_record import prepare_run_dir
 from fleet.offline.decompose_run import (
     decompose_map,
     parse_speeds,
@@ -74,6 +76,8 @@ def plan(
         "--out", help="Run record directory; default runs/plan-<time>.")] = None,
     completion: Annotated[bool, typer.Option(
         help="Add detours to floor the cell plan misses.")] = True,
+    force: Annotated[bool, typer.Option(
+        help="Replace the run record already in --out.")] = False,
 ) -> None:
     """Plan one robot's complete coverage of a map and write the run record."""
     robot = robot_spec(robot_radius, coverage_width)
@@ -81,17 +85,18 @@ def plan(
     params = BinnParams()
     if out_dir is None:
         out_dir = Path("runs") / f"plan-{datetime.now():%Y%m%d-%H%M%S}"
+    guarded(lambda: prepare_run_dir(out_dir, force))
     with err.status(f"planning {map_path.name} ..."):
         result = guarded(lambda: plan_map(map_path, robot, start_value, rule, params,
                                           completion))
     guarded(lambda: write_plan_record(out_dir, map_path, result, params))
-    table = Table(title=f"{map_path.name}: {rule} from {start}")
+    table = Table(title=escape(f"{map_path.name}: {rule} from {start}"))
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, value in result.metrics.items():
         table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
     out.print(table)
-    out.print(f"run record: {out_dir}")
+    out.print(escape(f"run record: {out_dir}"))
 
 
 @app.command("bench-plan")
@@ -124,7 +129,7 @@ def bench_plan(
         task = progress.add_task("bench-plan", total=total)
         for map_path in maps:
             for start in start_list:
-                progress.update(task, description=f"{map_path.stem} {start}")
+                progress.update(task, description=escape(f"{map_path.stem} {start}"))
                 t0 = time.perf_counter()
                 try:
                     fl = prepare_floor(load_map(map_path), robot, parse_start(start))
@@ -142,7 +147,7 @@ def bench_plan(
     if output is not None:
         output.write_text(table + "\n")
     for message in failures:
-        err.print(f"[yellow]skipped:[/] {message}", highlight=False, soft_wrap=True)
+        err.print(f"[yellow]skipped:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
 @app.command("decompose")
@@ -168,7 +173,7 @@ def decompose_command(
     with err.status(f"decomposing {map_path.name} ..."):
         result = guarded(lambda: decompose_map(map_path, robot, robots, starts_xy,
                                                speed_values, method))
-    table = Table(title=f"{map_path.name}: {robots} regions ({method})")
+    table = Table(title=escape(f"{map_path.name}: {robots} regions ({method})"))
     for column in ("robot", "start x,y (m)", "cells", "area (m2)", "share", "speed",
                    "to region (m)", "whole"):
         table.add_column(column, justify="right")
@@ -182,7 +187,7 @@ def decompose_command(
               f"(wall {result.wall_s:.2f} s)")
     if out_dir is not None:
         guarded(lambda: write_decomposition(out_dir, map_path, result))
-        out.print(f"regions: {out_dir}")
+        out.print(escape(f"regions: {out_dir}"))
 
 
 def _stop_on_signals():
@@ -200,6 +205,7 @@ def _process_setup() -> None:
     import logging
 
     sys.setswitchinterval(bus.GIL_SWITCH_S)
+    bus.exit_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s",
                         stream=sys.stderr)
 
@@ -219,6 +225,7 @@ def coordinator(
     from fleet.core.fleet_scenario import load_fleet_scenario
 
     _process_setup()
+    guarded(lambda: bus.check_endpoint(listen))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = _stop_on_signals()
 
@@ -240,6 +247,7 @@ def sim(
     from fleet.sim.process import run_sim
 
     _process_setup()
+    guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = _stop_on_signals()
     raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop)))
@@ -262,6 +270,7 @@ def view(
     _process_setup()
     if save is None and grpc is None:
         fail("give --save FILE.rrd and/or --grpc URL: the view needs somewhere to go")
+    guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     if save is not None:
         guarded(lambda: save.parent.mkdir(parents=True, exist_ok=True))
@@ -301,7 +310,8 @@ def replay(
                 coverage = build_recording(run_dir, str(save), grpc_url, on_step)
             except (ReplayError, OSError) as exc:
                 fail(str(exc))
-        out.print(f"recording {save}: coverage {coverage:.2f} %  (open it with `rerun {save}`)")
+        out.print(escape(f"recording {save}: coverage {coverage:.2f} %  "
+                         f"(open it with `rerun {save}`)"))
         if viewer_proc is not None and web_url:
             err.print(f"web viewer at {web_url}; Ctrl-C to close it")
             _wait_for_interrupt()
@@ -366,6 +376,8 @@ def up(
     recording: Annotated[bool, typer.Option(
         help="Leave recording.rrd in the run record (rebuilt from it after the run) "
              "when neither --viewer nor --save is given.")] = True,
+    force: Annotated[bool, typer.Option(
+        help="Replace the run record already in --out.")] = False,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     from fleet.core.fleet_scenario import (
@@ -400,13 +412,14 @@ def up(
         world = guarded(lambda: build_world(occ, robot, "center"))
         poses = guarded(lambda: spread_start_poses(world, robots))
     out_dir = out_dir or Path("runs") / f"fleet-{datetime.now():%Y%m%d-%H%M%S}"
+    guarded(lambda: prepare_run_dir(out_dir, force))
     scenario = FleetScenario(
         fleet=f"f{os.getpid()}", map=str(map_path.resolve()),
         robots={f"robot_{i + 1}": RobotStart(start=p) for i, p in enumerate(poses)},
         robot_radius_m=cfg.robot_radius_m, coverage_width_m=cfg.coverage_width_m,
         speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
         rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()))
-    err.print(f"fleet of {robots} on {map_path.name}, run record {out_dir}")
+    err.print(escape(f"fleet of {robots} on {map_path.name}, run record {out_dir}"))
     view_args: list[str] = []
     viewer_proc = web_url = None
     if save is not None:
@@ -437,13 +450,13 @@ def up(
         try:
             build_recording(out_dir, str(out_dir / "recording.rrd"))
         except (ReplayError, OSError) as exc:
-            err.print(f"no recording: {exc}")
+            err.print(escape(f"no recording: {exc}"))
     record = out_dir / "run.json"
     if record.exists():
         import json
 
         metrics = json.loads(record.read_text())["metrics"]
-        table = Table(title=f"fleet of {robots}: {map_path.name}")
+        table = Table(title=escape(f"fleet of {robots}: {map_path.name}"))
         table.add_column("robot")
         for col in ("coverage %", "path m", "turns", "overlap %", "makespan s"):
             table.add_column(col, justify="right")
@@ -453,7 +466,7 @@ def up(
                           f"{m.get('path_length_m', 0):.1f}", str(m.get("turns", 0)),
                           f"{m.get('overlap_pct', 0):.1f}", f"{m.get('makespan_s', 0):.1f}")
         out.print(table)
-    out.print(f"run record: {out_dir}")
+    out.print(escape(f"run record: {out_dir}"))
     if viewer_proc is not None:
         from fleet.view.viewer_app import stop_viewer
 

@@ -106,7 +106,10 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     brain = AgentBrain(world, robot, ranks[robot], rule=scenario.rule)
     inbox = Inbox(brain, ranks)
     events: queue.Queue[tuple[float, bus.EventMsg]] = queue.Queue()
-    with zenoh.open(bus.session_config("client", connect=connect)) as session:
+    session = bus.open_client(connect, stop, log)
+    if session is None:
+        return 130  # stopped before the coordinator was there
+    with session:
         route_pub = bus.publisher(session, bus.robot_key(f, robot, "route"))
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 

@@ -32,10 +32,12 @@ def run(
 
     sys.setswitchinterval(bus.GIL_SWITCH_S)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    bus.exit_with_parent()
     raise typer.Exit(guarded(lambda: run_agent(scenario, robot_id, [connect], stop)))
 
 

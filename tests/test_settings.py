@@ -41,7 +41,7 @@ def test_yaml_1_1_numbers_written_as_strings_are_numbers():
     ({"speed": float("inf")}, {}, "c.yaml: speed: must be a factor of real time"),
     ({"robots": 4}, {"robots": 0}, "--robots 0: expected int >= 1"),
     ({}, {"speed": "inf"}, "--speed 'inf': must be a factor of real time, 0 < speed <= 1000"),
-    ({}, {"robot_radius_m": 1e-6}, "--robot-radius-m 1e-06: expected float >= 0.02"),
+    ({}, {"robot_radius_m": 1e-6}, "--robot-radius 1e-06: expected float >= 0.02"),
     ({"starts": [[1, 2], [3, "x"]]}, {}, "c.yaml: starts[1][1]: expected float, got str"),
 ])
 def test_bad_settings_name_the_file_or_flag_and_the_key(file_data, flags, message):

@@ -38,7 +38,7 @@ import msgspec
 
 from decomposition import Method
 from fleet.core.choices import FaultKind, Rule
-from fleet.core.footprint import RobotSpec
+from fleet.core.footprint import MAX_RADIUS_M, MIN_RADIUS_M, RobotSpec
 
 # Bounds: a value outside is a typo or would not finish (see README "Limits").
 Finite = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]  # NaN and inf refused
@@ -47,7 +47,6 @@ Positive = Annotated[float, msgspec.Meta(gt=0, le=1e6)]
 RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
 MAX_ROBOTS = 64
 MAX_SPEED = 1000.0  # paced runs faster than this are `speed: max`
-MIN_RADIUS_M, MAX_RADIUS_M = 0.02, 2.0
 Radius = Annotated[float, msgspec.Meta(ge=MIN_RADIUS_M, le=MAX_RADIUS_M)]
 Speed = Annotated[float, msgspec.Meta(gt=0, le=MAX_SPEED)] | Literal["max"]
 Seed = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
@@ -215,6 +214,9 @@ def read_config_file(path: Path) -> dict:
     return data
 
 
+FLAGS = {"robot_radius_m": "--robot-radius", "coverage_width_m": "--coverage-width"}
+
+
 def layered_config(file_data: dict, file_name: str | None, flags: dict) -> FleetConfig:
     """The file's settings, then the flags given (None: not given), as one FleetConfig.
 
@@ -225,7 +227,8 @@ def layered_config(file_data: dict, file_name: str | None, flags: dict) -> Fleet
             msgspec.convert({key: value}, FleetConfig, strict=False)
         except msgspec.ValidationError as exc:
             _, detail = _problem(exc)
-            raise ScenarioError(f"--{key.replace('_', '-')} {value!r}: {detail}") from None
+            flag = FLAGS.get(key, "--" + key.replace("_", "-"))
+            raise ScenarioError(f"{flag} {value!r}: {detail}") from None
     return decode_settings({**file_data, **given}, FleetConfig, file_name or "settings")
 
 

@@ -17,13 +17,14 @@ from fleet.core.footprint import (
     reachable_floor,
     resolve_start,
 )
-from fleet.core.maps import OccupancyMap
+from fleet.core.maps import MapError, OccupancyMap
 
 # Cells are slightly narrower than the coverage width so that neighbouring lanes overlap
 # a little: a floor pixel exactly w/2 from two lanes would otherwise hinge on rounding.
 CELL_TO_WIDTH = 0.98
 SAFETY_MARGIN_PX = 0.02
 MIN_RADIUS_PX = 2.9
+MAX_LATTICE_PIXELS = 40_000_000  # about 1.5 GB of planning arrays
 
 
 @dataclass
@@ -89,6 +90,12 @@ def planning_map(occ: OccupancyMap, radius_m: float) -> OccupancyMap:
     if k <= 1:
         return occ
     k += 1 - k % 2  # odd, so that every map pixel centre is a lattice pixel centre too
+    size = occ.classes.size * k * k
+    if size > MAX_LATTICE_PIXELS:
+        raise MapError(f"{occ.source}: a robot radius of {radius_m:g} m on {occ.resolution_m:g} "
+                       f"m pixels needs {k} x {k} sub-pixels per pixel, a lattice of {size:,} "
+                       f"pixels, more than the {MAX_LATTICE_PIXELS:,} this program takes; "
+                       "use a larger radius or a finer map")
     classes = np.repeat(np.repeat(occ.classes, k, axis=0), k, axis=1)
     return OccupancyMap(classes, occ.resolution_m / k, occ.origin, occ.source)
 

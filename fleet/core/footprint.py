@@ -33,6 +33,9 @@ from scipy import ndimage
 
 from fleet.core.maps import MapError, OccupancyMap
 
+MIN_RADIUS_M, MAX_RADIUS_M = 0.02, 2.0
+MAX_WIDTH_RADII = 4.0  # a coverage width up to twice the robot's diameter (a wide sensor)
+
 
 @dataclass(frozen=True)
 class RobotSpec:
@@ -51,10 +54,13 @@ class RobotSpec:
     max_turn_rate_rps: float = 1.5
 
     def __post_init__(self) -> None:
-        if not self.radius_m > 0:
-            raise ValueError(f"robot radius must be > 0 m, got {self.radius_m}")
-        if self.coverage_width_m is not None and not self.coverage_width_m > 0:
-            raise ValueError(f"coverage width must be > 0 m, got {self.coverage_width_m}")
+        if not MIN_RADIUS_M <= self.radius_m <= MAX_RADIUS_M:  # also refuses NaN
+            raise ValueError(f"robot radius must be in [{MIN_RADIUS_M:g}, {MAX_RADIUS_M:g}] m, "
+                             f"got {self.radius_m}")
+        w = self.coverage_width_m
+        if w is not None and not 0 < w <= MAX_WIDTH_RADII * self.radius_m:
+            raise ValueError(f"coverage width must be > 0 m and at most {MAX_WIDTH_RADII:g} x "
+                             f"the robot radius ({MAX_WIDTH_RADII * self.radius_m:g} m), got {w}")
 
     @property
     def width_m(self) -> float:

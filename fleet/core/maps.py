@@ -31,6 +31,8 @@ from PIL import Image, UnidentifiedImageError
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
+MAX_MAP_PIXELS = 25_000_000  # 5000 x 5000: a 250 m x 250 m floor at 5 cm
+MAX_RESOLUTION_M = 1.0  # coarser pixels cannot show where a robot fits
 
 
 class MapError(ValueError):
@@ -105,12 +107,32 @@ def classify_pixels(
     return classes
 
 
+def _grey_16(img: Image.Image, yaml_path: Path, image_path: Path) -> np.ndarray:
+    """A 16-bit grey image as 8-bit values (v * 255 / 65535, rounded), the scale that
+    map_server's thresholds expect."""
+    arr = np.asarray(img).astype(np.int64)
+    if arr.size and (arr.min() < 0 or arr.max() > 65535):
+        raise MapError(f"{yaml_path}: image {image_path} holds values outside 0..65535; "
+                       "save the map as 8-bit or 16-bit grey")
+    return np.rint(arr * (255.0 / 65535.0)).astype(np.uint8)
+
+
 def _read_grey(image_path: Path, yaml_path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     try:
         with Image.open(image_path) as img:
+            width, height = img.size
+            if width * height > MAX_MAP_PIXELS:
+                raise MapError(f"{yaml_path}: image {image_path} is {width} x {height} pixels, "
+                               f"more pixels than the {MAX_MAP_PIXELS:,} this program takes; "
+                               "crop it or use a coarser resolution")
             img.load()
             mode = img.mode
-            if mode in ("1", "L", "P", "I", "I;16", "F"):
+            if mode in ("I", "I;16", "I;16B", "I;16L", "I;16N"):
+                return _grey_16(img, yaml_path, image_path), None
+            if mode == "F":
+                raise MapError(f"{yaml_path}: image {image_path} is a floating-point image; "
+                               "save the map as 8-bit or 16-bit grey")
+            if mode in ("1", "L", "P"):
                 if mode == "P":
                     img = img.convert("RGBA")
                     mode = "RGBA"
@@ -120,17 +142,35 @@ def _read_grey(image_path: Path, yaml_path: Path) -> tuple[np.ndarray, np.ndarra
             arr = np.asarray(img.convert("RGBA" if "A" in mode else "RGB"))
     except FileNotFoundError:
         raise MapError(f"{yaml_path}: image file {image_path} does not exist") from None
-    except (UnidentifiedImageError, OSError) as exc:
-        raise MapError(f"{yaml_path}: image {image_path} cannot be read ({exc})") from None
+    except Image.DecompressionBombError:
+        raise MapError(f"{yaml_path}: image {image_path} has more pixels than the "
+                       f"{MAX_MAP_PIXELS:,} this program takes; crop it or use a coarser "
+                       "resolution") from None
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        if isinstance(exc, MapError):
+            raise
+        raise MapError(f"{yaml_path}: image {image_path} cannot be read "
+                       f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                       ) from None
     colour = arr[..., :3].astype(np.float64).mean(axis=2)
     opaque = arr[..., 3] > 0 if arr.shape[-1] == 4 else None
     return np.rint(colour).astype(np.uint8), opaque
 
 
+def _as_number(value: object) -> object:
+    """YAML 1.1 reads ``1e-9`` (no dot) as a string: take such strings as numbers."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
 def _number(meta: dict, key: str, yaml_path: Path) -> float:
     if key not in meta:
         raise MapError(f"{yaml_path}: missing key '{key}'")
-    value = meta[key]
+    value = _as_number(meta[key])
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise MapError(f"{yaml_path}: '{key}' must be a finite number, got {value!r}")
     return float(value)
@@ -158,11 +198,14 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
     if not isinstance(meta["image"], str) or not meta["image"]:
         raise MapError(f"{yaml_path}: 'image' must be a file name, got {meta['image']!r}")
     resolution = _number(meta, "resolution", yaml_path)
-    if resolution <= 0:
-        raise MapError(f"{yaml_path}: 'resolution' must be > 0 m/px, got {resolution}")
+    if not 0 < resolution <= MAX_RESOLUTION_M:
+        raise MapError(f"{yaml_path}: 'resolution' must be in (0, {MAX_RESOLUTION_M:g}] m/px "
+                       f"(the edge of one pixel), got {resolution}")
     if "origin" not in meta:
         raise MapError(f"{yaml_path}: missing key 'origin'")
     origin = meta["origin"]
+    if isinstance(origin, list | tuple):
+        origin = [_as_number(v) for v in origin]
     if (
         not isinstance(origin, list | tuple)
         or len(origin) != 3

@@ -70,3 +70,34 @@ def write_run_json(path: Path, *, map_path: str, robot_radius_m: float, coverage
         "completed": completed,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")
+
+
+RUN_FILES = ("run.json", "trajectories.csv", "coverage.png", "scenario.json",
+             "recording.rrd")  # and <part>.log
+
+
+def prepare_run_dir(out: Path, force: bool = False) -> None:
+    """Check that a run record can go to ``out`` before anything runs; ValueError if not.
+
+    A directory that already holds a run is refused (its stale files would mix with the
+    new ones) unless ``force``, which removes that run's files first; a directory that
+    holds anything else is never touched."""
+    import os
+
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
+    if out.is_dir():
+        entries = list(out.iterdir())
+        ours = [p for p in entries if p.name in RUN_FILES or p.suffix == ".log"]
+        if len(ours) != len(entries) or (entries and not force):
+            what = "a run record" if len(ours) == len(entries) else "other files"
+            hint = "; pass --force to replace it" if what == "a run record" else ""
+            raise ValueError(f"--out {out}: already holds {what}; choose a new --out{hint}")
+        for p in ours:
+            p.unlink()
+        return
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: cannot create it in {parent} (not a writable folder)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ from fleet.core.footprint import RobotSpec
 from fleet.core.maps import MapError, load_map
 from fleet.core.render import regions_picture, save_picture
 
+MAX_SPEED_RATIO = 100.0  # fastest / slowest robot
 REGIONS_FORMAT = "fleet-regions/1"
 
 
@@ -37,7 +39,10 @@ def parse_starts(text: str) -> list[tuple[float, float]]:
         try:
             if len(values) != 2:
                 raise ValueError
-            starts.append((float(values[0]), float(values[1])))
+            x, y = float(values[0]), float(values[1])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError
+            starts.append((x, y))
         except ValueError:
             raise ValueError(f"starts must be 'x,y;x,y;...' in metres, got {part!r}") from None
     return starts
@@ -51,8 +56,11 @@ def parse_speeds(text: str | None, k: int) -> np.ndarray:
         speeds = np.array([float(v) for v in text.split(",")])
     except ValueError:
         raise ValueError(f"speeds must be comma-separated numbers, got {text!r}") from None
-    if len(speeds) != k or not np.all(speeds > 0):
+    if len(speeds) != k or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ValueError(f"need {k} speeds, all > 0, got {text!r}")
+    if speeds.max() > MAX_SPEED_RATIO * speeds.min():
+        raise ValueError(f"speeds {text!r} differ by more than {MAX_SPEED_RATIO:g}x: the "
+                         "slowest robot would get no floor")
     return speeds
 
 

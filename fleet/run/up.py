@@ -9,6 +9,7 @@ coordinator has finished, on Ctrl-C, or when any part fails.  No process outlive
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import subprocess
@@ -20,6 +21,7 @@ from pathlib import Path
 from fleet import bus
 from fleet.core.fleet_scenario import FleetScenario
 
+log = logging.getLogger("fleet.up")
 VIEWER_FINISH_S = 60.0  # after the coordinator is done, the viewer feed logs its backlog
 
 
@@ -69,11 +71,12 @@ def launch(scenario: FleetScenario, out: Path,
     scenario.save(scenario_path)
     endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
     procs: dict[str, subprocess.Popen] = {}
+    env = {**os.environ, bus.PARENT_ENV: str(os.getpid())}
     try:
         for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args).items():
             with (out / f"{name}.log").open("w") as log:
                 procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL,
+                                               stdin=subprocess.DEVNULL, env=env,
                                                start_new_session=True)
     except BaseException:
         stop_all(procs)
@@ -116,8 +119,6 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
 
 
 def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Event) -> None:
-    import zenoh
-
     def on_sample(sample) -> None:
         try:
             msg = bus.decode(sample.payload.to_bytes(), bus.ProgressMsg)
@@ -125,7 +126,10 @@ def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Even
             return
         on_progress(msg)
 
-    with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+    session = bus.open_client([endpoint], stop, log)
+    if session is None:
+        return
+    with session:
         sub = session.declare_subscriber(bus.key(fleet, "progress"), on_sample)
         stop.wait()
         sub.undeclare()

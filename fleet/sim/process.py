@@ -162,7 +162,10 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots},
                     sim_config(scenario.sim))
     stepper = FleetStepper(sim, {r: scenario.start(r) for r in robots}, scenario.seed)
-    with zenoh.open(bus.session_config("client", connect=connect)) as session:
+    session = bus.open_client(connect, stop, log)
+    if session is None:
+        return 130  # stopped before the coordinator was there
+    with session:
         agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)
         coordinator = CoordinatorOnBus(session, f, stop)
 

@@ -17,7 +17,6 @@ import queue
 import threading
 
 import numpy as np
-import zenoh
 
 from fleet import bus
 from fleet.core.fleet_scenario import FleetScenario
@@ -60,7 +59,10 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
                 inbox.put(msg)
         return on_sample
 
-    with zenoh.open(bus.session_config("client", connect=connect)) as session:
+    session = bus.open_client(connect, stop, log)
+    if session is None:
+        return 130  # stopped before the coordinator was there
+    with session:
         subs = [session.declare_subscriber(bus.key(f, "sim", "trajectory"),
                                            queued(bus.TrajectoryMsg)),
                 session.declare_subscriber(bus.key(f, "assign", "*"), queued(bus.AssignmentMsg)),
