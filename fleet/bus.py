@@ -56,6 +56,11 @@ RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 XY = tuple[Finite, Finite]
 Row = tuple[Finite, Finite, Finite, Finite]  # t [s], x [m], y [m], theta [rad]
 VisitPoint = tuple[Finite, Finite, Finite, Finite]  # x [m], y [m], origin row, origin col
+# Sizes far above any real run's, so that a huge array is refused before it is used.
+MAX_CELLS, MAX_POINTS, MAX_ROBOTS = 4_000_000, 200_000, 256
+Cells = Annotated[list[Cell], msgspec.Meta(max_length=MAX_CELLS)]
+Points = Annotated[list[XY], msgspec.Meta(max_length=MAX_POINTS)]
+Text = Annotated[str, msgspec.Meta(max_length=200)]
 
 
 class MessageError(ValueError):
@@ -132,7 +137,7 @@ class EventMsg(Message, tag="event"):
     y: Finite
     theta: Finite
     route_id: int = -1
-    seen: dict[RobotId, Count] = {}
+    seen: Annotated[dict[RobotId, Count], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     acked: int = -1
 
 
@@ -145,7 +150,7 @@ class RouteMsg(Message, tag="route"):
     robot: RobotId
     seq: Count
     route_id: int
-    waypoints: list[XY] = []
+    waypoints: Points = []
     append: bool = False
     wake_ticks: Count = 0
 
@@ -159,12 +164,12 @@ class IntentMsg(Message, tag="intent"):
     seq: Count
     tick: Count
     cell: int
-    next: list[Cell] = []
-    mode: str = "moving"
+    next: Cells = []
+    mode: Text = "moving"
     visits: Count = 0
     x: Finite = 0.0
     y: Finite = 0.0
-    covered: list[Cell] = []
+    covered: Cells = []
 
 
 class TrajectoryMsg(Message, tag="trajectory"):
@@ -173,10 +178,11 @@ class TrajectoryMsg(Message, tag="trajectory"):
     robots it no longer asks (agent gone, or body dead); ``final`` ends the rows."""
 
     tick: Count = 0
-    rows: dict[RobotId, list[Row]] = {}
+    rows: Annotated[dict[RobotId, Annotated[list[Row], msgspec.Meta(max_length=MAX_POINTS)]],
+                    msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     final: bool = False
-    seen: dict[RobotId, Count] = {}
-    lost: list[RobotId] = []
+    seen: Annotated[dict[RobotId, Count], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
+    lost: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
 
 
 class AckMsg(Message, tag="ack"):
@@ -184,28 +190,30 @@ class AckMsg(Message, tag="ack"):
     (``assignments``, revision ``revision``), new completion points (``visits``), lost
     robots' bodies (x, y) [m]; ``end`` non-empty ends the run (the reason)."""
 
-    tick: int
-    revision: int = 0
-    assignments: dict[RobotId, list[Cell]] = {}
-    visits: dict[RobotId, list[VisitPoint]] = {}
-    lost: dict[RobotId, XY] = {}
-    end: str = ""
+    tick: Count
+    revision: Count = 0
+    assignments: Annotated[dict[RobotId, Cells], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
+    visits: Annotated[dict[RobotId, Annotated[list[VisitPoint],
+                                              msgspec.Meta(max_length=MAX_POINTS)]],
+                      msgspec.Meta(max_length=MAX_ROBOTS)] = {}
+    lost: Annotated[dict[RobotId, XY], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
+    end: Text = ""
 
 
 class CoverageMapMsg(Message, tag="coverage_map"):
     n_cells: Count
-    cells: list[Cell]
+    cells: Cells
     t: Finite = 0.0
 
 
 class AssignmentMsg(Message, tag="assign"):
     robot: RobotId
-    revision: int
-    cells: list[Cell]
+    revision: Count
+    cells: Cells
 
 
 class RobotProgress(msgspec.Struct, forbid_unknown_fields=True):
-    mode: str = "starting"
+    mode: Text = "starting"
     alive: bool = True
 
 
@@ -214,11 +222,11 @@ class ProgressMsg(Message, tag="progress"):
     coverage_pct: Finite
     covered: Count
     n_cells: Count
-    robots: dict[RobotId, RobotProgress] = {}
+    robots: Annotated[dict[RobotId, RobotProgress], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
 
 
 class DoneMsg(Message, tag="done"):
-    reason: str
+    reason: Text
     t: Finite = 0.0
 
 
@@ -251,10 +259,64 @@ def decode(payload: bytes, expected: type[Message] | None = None) -> Message:
     return msg
 
 
-def decode_sample(sample, expected: type[Message], log) -> Message | None:
-    """Decode a zenoh sample's payload; log and return None when it is not valid."""
+class FleetContext(msgspec.Struct, frozen=True):
+    """What a well-formed message must also agree with: the fleet's robots, and the
+    number of coverage cells (None where the process does not know the grid)."""
+
+    robots: frozenset[str]
+    n_cells: int | None = None
+
+    def check(self, msg: Message, key_expr: str = "") -> None:
+        """MessageError when ``msg`` names a robot outside the fleet, a cell outside the
+        grid, or another robot than its key."""
+        named = set()
+        cells: list[list[int]] = []
+        match msg:
+            case StateMsg() | RouteMsg():
+                named.add(msg.robot)
+            case EventMsg():
+                named |= {msg.robot, *msg.seen}
+            case IntentMsg():
+                named.add(msg.robot)
+                cells += [msg.next, msg.covered, [max(msg.cell, 0)]]
+            case AssignmentMsg():
+                named.add(msg.robot)
+                cells.append(msg.cells)
+            case TrajectoryMsg():
+                named |= {*msg.rows, *msg.seen, *msg.lost}
+            case AckMsg():
+                named |= {*msg.assignments, *msg.visits, *msg.lost}
+                cells += list(msg.assignments.values())
+            case CoverageMapMsg():
+                if self.n_cells is not None and msg.n_cells != self.n_cells:
+                    raise MessageError(f"coverage map of {msg.n_cells} cells, the grid has "
+                                       f"{self.n_cells}")
+                cells.append(msg.cells)
+            case ProgressMsg():
+                named |= set(msg.robots)
+        strangers = named - self.robots
+        if strangers:
+            raise MessageError(f"names robots outside the fleet: {sorted(strangers)[:3]}")
+        if self.n_cells is not None:
+            top = max((max(c) for c in cells if c), default=-1)
+            if top >= self.n_cells:
+                raise MessageError(f"names cell {top}, the grid has {self.n_cells}")
+        robot = getattr(msg, "robot", None)
+        if robot is not None and key_expr:
+            parts = str(key_expr).split("/")
+            if len(parts) >= 4 and parts[2] in ("robot", "assign") and parts[3] != robot:
+                raise MessageError(f"a message of {robot} on {parts[3]}'s key")
+
+
+def decode_sample(sample, expected: type[Message], log,
+                  context: FleetContext | None = None) -> Message | None:
+    """Decode a zenoh sample's payload (and check it against ``context``); log and
+    return None when it is not valid."""
     try:
-        return decode(sample.payload.to_bytes(), expected)
+        msg = decode(sample.payload.to_bytes(), expected)
+        if context is not None:
+            context.check(msg, str(sample.key_expr))
+        return msg
     except MessageError as exc:
         log.warning("dropped a message on %s: %s", sample.key_expr, exc)
         return None

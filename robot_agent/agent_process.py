@@ -105,6 +105,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     ranks = {r: i for i, r in enumerate(scenario.robot_ids)}
     brain = AgentBrain(world, robot, ranks[robot], rule=scenario.rule)
     inbox = Inbox(brain, ranks)
+    ctx = bus.FleetContext(frozenset(scenario.robot_ids), world.n_cells)
     events: queue.Queue[tuple[float, bus.EventMsg]] = queue.Queue()
     session = bus.open_client(connect, stop, log)
     if session is None:
@@ -133,7 +134,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                          robot, n, 1e3 * stats["spent"] / n, 1e3 * stats["turnaround"] / n)
 
         def on_event(sample) -> None:
-            msg = bus.decode_sample(sample, bus.EventMsg, log)
+            msg = bus.decode_sample(sample, bus.EventMsg, log, ctx)
             if msg is None or msg.robot != robot:
                 return
             heard_at = time.perf_counter()
@@ -148,12 +149,12 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 events.put((heard_at, msg))
 
         def on_intent(sample) -> None:
-            msg = bus.decode_sample(sample, bus.IntentMsg, log)
+            msg = bus.decode_sample(sample, bus.IntentMsg, log, ctx)
             if msg is not None and msg.robot != robot and msg.robot in ranks:
                 inbox.add(msg)
 
         def on_ack(sample) -> None:
-            msg = bus.decode_sample(sample, bus.AckMsg, log)
+            msg = bus.decode_sample(sample, bus.AckMsg, log, ctx)
             if msg is not None:
                 inbox.add(msg)
 
@@ -171,11 +172,11 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             log.error("%s: no coordinator on %s after 60 s", robot, connect)
             return 2
         for reply in session.get(bus.assign_key(f, robot)):
-            msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log) if reply.ok else None
+            msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log, ctx) if reply.ok else None
             if msg is not None and msg.robot == robot:
                 brain.assign(msg.cells, msg.revision)
         for reply in session.get(bus.key(f, "coverage", "map")):
-            msg = bus.decode_sample(reply.ok, bus.CoverageMapMsg, log) if reply.ok else None
+            msg = bus.decode_sample(reply.ok, bus.CoverageMapMsg, log, ctx) if reply.ok else None
             if msg is not None:
                 brain.merge_coverage(msg.cells)
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))

@@ -40,6 +40,7 @@ def assert_one_line_error(proc: subprocess.CompletedProcess, message: str) -> No
     (["decompose", "--robot-radius", "nan"], "robot radius must be in [0.02, 2] m, got nan"),
     (["plan", "--coverage-width", "100"], "coverage width must be > 0 m and at most 4 x"),
     (["plan", "--coverage-width", "inf"], "coverage width must be > 0 m and at most 4 x"),
+    (["decompose", "--coverage-width", "inf"], "coverage width must be > 0 m and at most 4 x"),
     (["plan", "--start", "nan,1"], "start must be 'corner', 'center' or 'x,y' in metres"),
     (["decompose", "--starts", "1,inf;2,2"], "starts must be 'x,y;x,y;...' in metres"),
     (["decompose", "--robots", "3", "--speeds", "1,1e-300,1"], "differ by more than 100x"),
@@ -142,16 +143,23 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
                           "'x' is not a zenoh endpoint")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_an_agent_waiting_for_a_missing_coordinator_says_so_and_stops_on_a_signal(tmp_path,
-                                                                                  sig):
+def test_help_keeps_its_units():
+    proc = cli("plan", "--help")
+    assert proc.returncode == 0 and "Robot radius (m)" in " ".join(proc.stdout.split())
+
+
+@pytest.mark.parametrize(("part", "sig"), [("robot_agent.cli", signal.SIGINT),
+                                           ("robot_agent.cli", signal.SIGTERM),
+                                           ("fleet.cli", signal.SIGINT)])
+def test_a_part_waiting_for_a_missing_coordinator_says_so_and_stops_on_a_signal(tmp_path,
+                                                                                part, sig):
     scenario = small_scenario(tmp_path)
-    log = tmp_path / "agent.log"
+    log = tmp_path / "part.log"
+    args = ["run", "--id", "robot_1"] if part == "robot_agent.cli" else ["sim"]
     with log.open("w") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", "robot_agent.cli", "run", "--scenario",
-                                 str(scenario), "--id", "robot_1", "--connect",
-                                 "tcp/127.0.0.1:9"], stdout=fh, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+        proc = subprocess.Popen([sys.executable, "-m", part, *args, "--scenario",
+                                 str(scenario), "--connect", "tcp/127.0.0.1:9"], stdout=fh,
+                                stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 90
         while "waiting for the coordinator at tcp/127.0.0.1:9" not in log.read_text():

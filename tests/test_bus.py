@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+from fuzz_messages import fleet_keys
 
 from fleet.bus import (
     MESSAGE_TYPES,
@@ -11,6 +13,7 @@ from fleet.bus import (
     CoverageMapMsg,
     DoneMsg,
     EventMsg,
+    FleetContext,
     IntentMsg,
     MessageError,
     ProgressMsg,
@@ -99,3 +102,20 @@ def test_keys():
     assert robot_of(alive_key("f", "agent", "robot_2")) == "robot_2"
     with pytest.raises(MessageError):
         robot_of("fleet/f/coverage/map")
+
+
+def test_no_fuzzed_message_gets_through_the_decoder_and_the_fleet_check():
+    """20,000 seeded bad messages (tests/fuzz_messages.py), each on a key of the fleet:
+    every one is refused with a one-line MessageError, none raises anything else."""
+    from fuzz_messages import bad_messages
+
+    robots = ["robot_1", "robot_2", "robot_3"]
+    context = FleetContext(frozenset(robots), n_cells=500)
+    keys = fleet_keys("f", robots)
+    seen_reasons = set()
+    for key, payload in bad_messages(np.random.default_rng(7), "f", robots, 500, 20_000):
+        with pytest.raises(MessageError) as info:
+            context.check(decode(payload, keys[key]), key)
+        assert "\n" not in str(info.value)
+        seen_reasons.add(str(info.value).split(" ")[0])
+    assert len(seen_reasons) >= 8  # the mutations reach many different checks

@@ -8,6 +8,7 @@ stops every process it started.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -22,6 +23,7 @@ import pytest
 import zenoh
 from checkers import colliding_points, disk_union, reachable_floor, read_csv, to_pixel
 from conftest import BUNDLED_MAP, SMALL_MAP
+from fuzz_messages import bad_messages
 from recordings import last_scalar, recording_contents
 
 from fleet import bus
@@ -117,6 +119,19 @@ def test_fleet_up_covers_the_floor_and_leaves_no_process(tmp_path):
     check_recording(replayed, robots, record["metrics"]["coverage_pct"], 0.05)
 
 
+def client(endpoint: str, deadline_s: float = 60.0):
+    """A zenoh client session to the fleet's router, which may still be starting."""
+    gave_up = threading.Event()
+    timer = threading.Timer(deadline_s, gave_up.set)
+    timer.start()
+    try:
+        session = bus.open_client([endpoint], gave_up, logging.getLogger("test"))
+    finally:
+        timer.cancel()
+    assert session is not None, f"no router at {endpoint} after {deadline_s} s"
+    return session
+
+
 def wait_progress(endpoint: str, fleet: str, at_least_pct: float, deadline_s: float) -> bool:
     reached = threading.Event()
 
@@ -128,7 +143,7 @@ def wait_progress(endpoint: str, fleet: str, at_least_pct: float, deadline_s: fl
         if msg.coverage_pct >= at_least_pct:
             reached.set()
 
-    with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+    with client(endpoint) as session:
         sub = session.declare_subscriber(bus.key(fleet, "progress"), on_progress)
         ok = reached.wait(deadline_s)
         sub.undeclare()
@@ -188,10 +203,13 @@ def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None) 
 
 
 def test_garbage_is_dropped_and_changes_nothing(tmp_path):
-    """Garbage on every key is logged and dropped by every process, and the run ends as
-    a clean run of the same scenario does.  The viewer feed joins mid-run (it catches up
-    from the coordinator's history) and sees the garbage too.  The clean run is the
-    same command again: lockstep makes both the same, byte for byte."""
+    """10,000 seeded bad messages (tests/fuzz_messages.py: random bytes, wrong types,
+    out-of-range ids and cells, huge arrays, unknown fields, old schemas, NaN poses,
+    other robots' keys) and a few hand-written ones on every key are logged and dropped
+    by every process, and the run ends as a clean run of the same scenario does.  The
+    viewer feed joins mid-run (it catches up from the coordinator's history) and sees
+    the garbage too.  The clean run is the same command again: lockstep makes both the
+    same, byte for byte."""
     clean_out, out = tmp_path / "clean", tmp_path / "run"
     scenario = scenario_for(out, k=2, map_path=BUNDLED_MAP)  # long enough to join late
     f = scenario.fleet
@@ -199,6 +217,10 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
             bus.robot_key(f, "robot_2", "intent"), bus.key(f, "coverage", "map"),
             bus.assign_key(f, "robot_1"), bus.key(f, "progress"), bus.key(f, "done"),
             bus.key(f, "sim", "trajectory"), bus.key(f, "sim", "ack")]
+    n_cells = build_world(load_map(BUNDLED_MAP), scenario.robot, "center").n_cells
+    fuzz = list(bad_messages(np.random.default_rng(11), f, scenario.robot_ids, n_cells,
+                             10_000))
+    for_coordinator = sum(1 for key, _ in fuzz if key.endswith(("/intent", "/trajectory")))
     late = tmp_path / "late.rrd"
     viewer: list[subprocess.Popen] = []
 
@@ -209,10 +231,13 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
                  str(out / "scenario.json"), "--connect", endpoint, "--save", str(late)],
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         assert wait_for_line(out / "viewer.log", "viewer recording", 120.0) is not None
-        with zenoh.open(bus.session_config("client", connect=[endpoint])) as session:
+        with client(endpoint) as session:
+            block = zenoh.CongestionControl.BLOCK  # every message arrives
             for key in keys:
                 for payload in GARBAGE:
-                    session.put(key, payload)
+                    session.put(key, payload, congestion_control=block)
+            for key, payload in fuzz:
+                session.put(key, payload, congestion_control=block)
 
     try:
         procs = run_to_end(scenario, out, during=join_and_publish_garbage)
@@ -222,6 +247,8 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     logs = "".join((out / f"{n}.log").read_text() for n in [*procs, "viewer"])
     assert "dropped a message" in (out / "viewer.log").read_text()
     assert "Traceback" not in logs
+    dropped = (out / "coordinator.log").read_text().count("dropped a message")
+    assert dropped == for_coordinator + 2 * len(GARBAGE)  # every one seen, every one dropped
     record = check_record(out)["record"]
     assert record["completed"] is True
     check_recording(late, sorted(record["robots"]), record["metrics"]["coverage_pct"], 1e-9)

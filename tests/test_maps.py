@@ -98,7 +98,7 @@ def yaml_text(**changes) -> str:
         ({"origin": None}, "missing key 'origin'"),
         ({"occupied_thresh": None}, "missing key 'occupied_thresh'"),
         ({"free_thresh": None}, "missing key 'free_thresh'"),
-        ({"resolution": -1}, "'resolution' must be > 0"),
+        ({"resolution": -1}, "'resolution' must be in (0, 1] m/px"),
         ({"resolution": "abc"}, "'resolution' must be a finite number"),
         ({"origin": "[0, 0]"}, "'origin' must be [x, y, yaw]"),
         ({"free_thresh": 1.5}, "thresholds must lie in [0, 1]"),

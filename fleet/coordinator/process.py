@@ -45,6 +45,7 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
     heard = dict.fromkeys(robots, 0)  # intents heard per robot (their seq)
     final = threading.Event()
     sim_gone = threading.Event()
+    ctx = bus.FleetContext(frozenset(robots), world.n_cells)  # what a message must agree with
     with zenoh.open(bus.session_config("router", listen=listen)) as session:
         assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in robots}
         ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
@@ -89,12 +90,12 @@ def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.
                 mail.notify()
 
         def on_intent(sample) -> None:  # (3)
-            msg = bus.decode_sample(sample, bus.IntentMsg, log)
+            msg = bus.decode_sample(sample, bus.IntentMsg, log, ctx)
             if msg is not None and msg.robot in heard:
                 post(msg)
 
         def on_trajectory(sample) -> None:
-            msg = bus.decode_sample(sample, bus.TrajectoryMsg, log)
+            msg = bus.decode_sample(sample, bus.TrajectoryMsg, log, ctx)
             if msg is not None and msg.final:
                 final.set()
             elif msg is not None:

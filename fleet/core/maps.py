@@ -21,6 +21,7 @@ image is rotated by the origin yaw about that corner.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,7 +120,10 @@ def _grey_16(img: Image.Image, yaml_path: Path, image_path: Path) -> np.ndarray:
 
 def _read_grey(image_path: Path, yaml_path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     try:
-        with Image.open(image_path) as img:
+        with warnings.catch_warnings():  # our own, lower limit follows
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(image_path)
+        with img:
             width, height = img.size
             if width * height > MAX_MAP_PIXELS:
                 raise MapError(f"{yaml_path}: image {image_path} is {width} x {height} pixels, "

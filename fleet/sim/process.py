@@ -37,6 +37,7 @@ class AgentsOnBus:
 
     def __init__(self, session, fleet: str, robots: list[str], stop: threading.Event,
                  reply_timeout_s: float) -> None:
+        self.ctx = bus.FleetContext(frozenset(robots))
         self.lock = threading.Condition()
         self.stop = stop
         self.reply_timeout_s = reply_timeout_s
@@ -53,7 +54,7 @@ class AgentsOnBus:
         ]
 
     def _on_route(self, sample) -> None:
-        msg = bus.decode_sample(sample, bus.RouteMsg, log)
+        msg = bus.decode_sample(sample, bus.RouteMsg, log, self.ctx)
         if msg is None or msg.robot not in self.routes:
             return
         if bus.robot_of(str(sample.key_expr)) != msg.robot:
@@ -122,7 +123,9 @@ class AgentsOnBus:
 class CoordinatorOnBus:
     """The coordinator behind the trajectory and ack keys (a CoordinatorPort)."""
 
-    def __init__(self, session, fleet: str, stop: threading.Event) -> None:
+    def __init__(self, session, fleet: str, stop: threading.Event,
+                 robots: list[str] | None = None) -> None:
+        self.ctx = bus.FleetContext(frozenset(robots or ()))
         self.lock = threading.Condition()
         self.stop = stop
         self.acks: dict[int, bus.AckMsg] = {}
@@ -132,7 +135,7 @@ class CoordinatorOnBus:
         self.sub = session.declare_subscriber(bus.key(fleet, "sim", "ack"), self._on_ack)
 
     def _on_ack(self, sample) -> None:
-        msg = bus.decode_sample(sample, bus.AckMsg, log)
+        msg = bus.decode_sample(sample, bus.AckMsg, log, self.ctx)
         if msg is not None:
             with self.lock:
                 self.acks[msg.tick] = msg
@@ -167,7 +170,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         return 130  # stopped before the coordinator was there
     with session:
         agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)
-        coordinator = CoordinatorOnBus(session, f, stop)
+        coordinator = CoordinatorOnBus(session, f, stop, robots)
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:

@@ -51,10 +51,11 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
     metrics_pacer = GridPacer(wall_s=0.0, sim_s=METRICS_EVERY_S)
     view.log_static()
     inbox: queue.Queue = queue.Queue()
+    ctx = bus.FleetContext(frozenset(robots), world.n_cells)
 
     def queued(kind: type[bus.Message]):
         def on_sample(sample) -> None:
-            msg = bus.decode_sample(sample, kind, log)
+            msg = bus.decode_sample(sample, kind, log, ctx)
             if msg is not None:
                 inbox.put(msg)
         return on_sample
@@ -76,10 +77,10 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
         for r in robots:  # the first regions, in case their publication came before us
             for reply in session.get(bus.assign_key(f, r), timeout=5.0):
                 if reply.ok is not None:
-                    inbox.put(bus.decode_sample(reply.ok, bus.AssignmentMsg, log))
+                    inbox.put(bus.decode_sample(reply.ok, bus.AssignmentMsg, log, ctx))
         # The rows so far, in case the run started before we did (live batches that
         # overlap them are trimmed by time below).
-        first = [bus.decode_sample(reply.ok, bus.TrajectoryMsg, log)
+        first = [bus.decode_sample(reply.ok, bus.TrajectoryMsg, log, ctx)
                  for reply in session.get(bus.key(f, "sim", "history"), timeout=10.0)
                  if reply.ok is not None]
         log.info("viewer recording %s", save or grpc_url)
