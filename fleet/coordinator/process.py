@@ -1,12 +1,16 @@
 """The coordinator process (the zenoh router): a thin shell over the pure policy.
 
-Callbacks decode and validate every message (a bad one is logged and dropped) and hand
-it, under one lock, to ``fleet.coordinator.coordinator_policy.CoordinatorPolicy``.
+Callbacks decode and validate every message (a bad one is logged and dropped) and only
+post it to the main loop: the router runs in this process, and a callback that waited
+would hold up the messages routed behind it.  The main loop feeds the lockstep barrier
+(``fleet.coordinator.batch_barrier``) and, under one lock, the policy
+(``fleet.coordinator.coordinator_policy.CoordinatorPolicy``).
 
-Recipe: (1) load map and scenario, lay the world, make the policy (it
-splits the floor) (2) serve assignments, the coverage map and the trajectory history
-(3) hear intents (4) for each trajectory batch: wait for the intents it counts, let the
-policy act, publish its ack (5) publish progress, then the end (6) write the run record.
+Recipe (``CoordinatorProcess.run``): (1) load map and scenario, lay the world, make the
+policy (it splits the floor) (2) serve assignments, the coverage map and the trajectory
+history (3) hear intents and batches (4) for each batch: wait for the intents it counts,
+let the policy act, publish its ack and the new regions (5) publish progress, then the
+end (6) write the run record.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 import zenoh
 
 from fleet import bus
+from fleet.coordinator.batch_barrier import BatchBarrier
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
@@ -29,166 +34,184 @@ log = logging.getLogger("fleet")
 PROGRESS_EVERY_S = 0.2  # wall seconds between progress messages
 
 
+class CoordinatorProcess:
+    """The coordinator's state between the bus and the policy."""
+
+    def __init__(self, scenario: FleetScenario, stop: threading.Event) -> None:
+        self.f = scenario.fleet
+        self.stop = stop
+        occ = load_map(scenario.map)  # (1)
+        first = scenario.start(scenario.robot_ids[0])
+        self.world = build_world(occ, scenario.robot, (first[0], first[1]))
+        self.robots = scenario.robot_ids
+        self.policy = CoordinatorPolicy(self.world, self.robots,
+                                        {r: scenario.start(r) for r in self.robots},
+                                        scenario.method, scenario.max_sim_s)
+        self.ctx = bus.FleetContext(frozenset(self.robots), self.world.n_cells)
+        self.state = threading.Lock()  # the policy; callbacks never wait long for it
+        self.mail = threading.Condition()  # what the callbacks hand the main loop
+        self.inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
+        self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S)
+        self.final = threading.Event()  # the simulator's last rows came
+        self.sim_gone = threading.Event()
+        self.logged = 0  # policy log lines written so far
+
+    # -- what the coordinator tells --------------------------------------------------
+    def assignment(self, r: str) -> bus.AssignmentMsg:
+        return bus.AssignmentMsg(robot=r, revision=self.policy.book.revision,
+                                 cells=self.policy.book.cells_of(r))
+
+    def snapshot(self) -> bus.CoverageMapMsg:
+        return bus.CoverageMapMsg(n_cells=self.world.n_cells,
+                                  cells=np.nonzero(self.policy.book.covered)[0].tolist(),
+                                  t=self.policy.t)
+
+    def progress(self) -> bus.ProgressMsg:
+        book = self.policy.book
+        return bus.ProgressMsg(
+            t=self.policy.t, coverage_pct=book.coverage_pct, covered=int(book.covered.sum()),
+            n_cells=self.world.n_cells,
+            robots={r: bus.RobotProgress(mode=self.policy.mode(r), alive=r in book.alive)
+                    for r in self.robots})
+
+    # -- callbacks (zenoh threads) -------------------------------------------------------
+    def on_assign_query(self, query) -> None:  # (2)
+        try:
+            r = bus.robot_of(str(query.key_expr))
+        except bus.MessageError:
+            return
+        with self.state:
+            if r in self.robots:
+                query.reply(bus.assign_key(self.f, r), self.assignment(r).encode())
+
+    def on_map_query(self, query) -> None:
+        with self.state:
+            query.reply(bus.key(self.f, "coverage", "map"), self.snapshot().encode())
+
+    def on_history_query(self, query) -> None:
+        """Every trajectory row so far, so a late viewer catches up."""
+        with self.state:
+            reply = bus.TrajectoryMsg(tick=0, rows={r: list(v) for r, v in
+                                                    self.policy.rows.items()})
+        query.reply(bus.key(self.f, "sim", "history"), reply.encode())
+
+    def _post(self, msg) -> None:
+        with self.mail:
+            self.inbox.append(msg)
+            self.mail.notify()
+
+    def on_intent(self, sample) -> None:  # (3)
+        msg = bus.decode_sample(sample, bus.IntentMsg, log, self.ctx)
+        if msg is not None:
+            self._post(msg)
+
+    def on_trajectory(self, sample) -> None:
+        msg = bus.decode_sample(sample, bus.TrajectoryMsg, log, self.ctx)
+        if msg is not None and msg.final:
+            self.final.set()
+        elif msg is not None:
+            self._post(msg)
+
+    def on_sim_alive(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self.mail:
+                self.sim_gone.set()
+                self.mail.notify()
+
+    # -- the main loop ---------------------------------------------------------------------
+    def take_mail(self) -> None:
+        """Wait briefly for messages and hand them to the barrier."""
+        with self.mail:
+            self.mail.wait_for(lambda: self.inbox or self.stop.is_set()
+                               or self.sim_gone.is_set(), timeout=PROGRESS_EVERY_S)
+            items = list(self.inbox)
+            self.inbox.clear()
+        now = time.monotonic()
+        for msg in items:
+            if isinstance(msg, bus.IntentMsg):
+                self.barrier.add_intent(msg)
+            else:
+                self.barrier.add_batch(msg, now)
+
+    def act(self) -> bus.AckMsg | None:
+        """(4) The policy's ack on the oldest batch, once the intents it counts are in."""
+        now = time.monotonic()
+        if self.barrier.late(now):
+            log.warning("tick %d: intents the batch counts did not come in %.0f s",
+                        self.barrier.batches[0][1].tick, bus.BARRIER_TIMEOUT_S)
+        released = self.barrier.release(now)
+        if released is None:
+            return None
+        batch, due = released
+        # The policy sees what the batch counts and nothing newer: the simulator goes
+        # on while it decides.
+        with self.state:
+            for msg in due:
+                self.policy.on_intent(msg)
+            ack = self.policy.on_batch(batch)
+        for line in self.policy.log[self.logged:]:
+            log.info("%s", line)
+        self.logged = len(self.policy.log)
+        return ack
+
+    def run(self, listen: list[str], write_record) -> int:
+        """Coordinate the fleet until completion, ``stop`` or the sim-time limit; 0 when
+        complete."""
+        f = self.f
+        with zenoh.open(bus.session_config("router", listen=listen)) as session:
+            assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in self.robots}
+            ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
+            map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
+            progress_pub = session.declare_publisher(bus.key(f, "progress"))
+            done_pub = bus.publisher(session, bus.key(f, "done"), express=False)
+            subs = [  # (2), (3)
+                session.declare_queryable(bus.key(f, "assign", "*"), self.on_assign_query),
+                session.declare_queryable(bus.key(f, "coverage", "map"), self.on_map_query),
+                session.declare_queryable(bus.key(f, "sim", "history"), self.on_history_query),
+                session.declare_subscriber(bus.key(f, "robot", "*", "intent"), self.on_intent),
+                session.declare_subscriber(bus.key(f, "sim", "trajectory"),
+                                           self.on_trajectory),
+                session.liveliness().declare_subscriber(bus.alive_key(f, "sim"),
+                                                        self.on_sim_alive),
+            ]
+            ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
+            log.info("coordinator ready: %d cells, %d robots", self.world.n_cells,
+                     len(self.robots))
+            reason = "stopped"
+            last_progress = 0.0
+            while not self.stop.is_set():
+                self.take_mail()
+                if self.sim_gone.is_set() and not self.barrier.batches:
+                    reason = "simulator lost"
+                    log.error("the simulator is gone")
+                    break
+                ack = self.act()  # (4)
+                if ack is not None:
+                    ack_pub.put(ack.encode())
+                    for r in ack.assignments:
+                        assign_pubs[r].put(self.assignment(r).encode())
+                    if ack.end:
+                        reason = ack.end
+                        break
+                if time.monotonic() - last_progress > PROGRESS_EVERY_S:  # (5)
+                    last_progress = time.monotonic()
+                    with self.state:
+                        map_pub.put(self.snapshot().encode())
+                        progress_pub.put(self.progress().encode())
+            done_pub.put(bus.DoneMsg(reason=reason, t=self.policy.t).encode())
+            log.info("t=%.1f run over: %s", self.policy.t, reason)
+            self.final.wait(5.0)  # the simulator's last rows
+            with self.state:  # (6)
+                write_record(self.world, {r: np.array(v, dtype=float).reshape(-1, 4)
+                                          for r, v in self.policy.rows.items()},
+                             self.policy.book, reason == "complete", self.policy.t)
+            ready.undeclare()
+            for s in subs:
+                s.undeclare()
+        return 0 if reason == "complete" else 1
+
+
 def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.Event,
                     write_record) -> int:
     """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when complete."""
-    f = scenario.fleet
-    occ = load_map(scenario.map)  # (1)
-    first = scenario.start(scenario.robot_ids[0])
-    world = build_world(occ, scenario.robot, (first[0], first[1]))
-    robots = scenario.robot_ids
-    policy = CoordinatorPolicy(world, robots, {r: scenario.start(r) for r in robots},
-                               scenario.method, scenario.max_sim_s)
-    state = threading.Lock()  # the policy; zenoh callbacks never wait long for it
-    mail = threading.Condition()  # what the callbacks hand the main loop
-    inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
-    heard = dict.fromkeys(robots, 0)  # intents heard per robot (their seq)
-    final = threading.Event()
-    sim_gone = threading.Event()
-    ctx = bus.FleetContext(frozenset(robots), world.n_cells)  # what a message must agree with
-    with zenoh.open(bus.session_config("router", listen=listen)) as session:
-        assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in robots}
-        ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
-        map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
-        progress_pub = session.declare_publisher(bus.key(f, "progress"))
-        done_pub = bus.publisher(session, bus.key(f, "done"), express=False)
-
-        def assignment(r: str) -> bus.AssignmentMsg:
-            return bus.AssignmentMsg(robot=r, revision=policy.book.revision,
-                                     cells=policy.book.cells_of(r))
-
-        def snapshot() -> bus.CoverageMapMsg:
-            return bus.CoverageMapMsg(n_cells=world.n_cells,
-                                      cells=np.nonzero(policy.book.covered)[0].tolist(),
-                                      t=policy.t)
-
-        def on_assign_query(query) -> None:  # (2)
-            try:
-                r = bus.robot_of(str(query.key_expr))
-            except bus.MessageError:
-                return
-            with state:
-                if r in robots:
-                    query.reply(bus.assign_key(f, r), assignment(r).encode())
-
-        def on_map_query(query) -> None:
-            with state:
-                query.reply(bus.key(f, "coverage", "map"), snapshot().encode())
-
-        def on_history_query(query) -> None:
-            """Every trajectory row so far, so a late viewer catches up."""
-            with state:
-                reply = bus.TrajectoryMsg(tick=0, rows={r: list(v) for r, v in
-                                                        policy.rows.items()})
-            query.reply(bus.key(f, "sim", "history"), reply.encode())
-
-        # The router runs in this process: a callback that waited for the main loop would
-        # hold up the messages routed behind it, so callbacks only decode and post.
-        def post(msg) -> None:
-            with mail:
-                inbox.append(msg)
-                mail.notify()
-
-        def on_intent(sample) -> None:  # (3)
-            msg = bus.decode_sample(sample, bus.IntentMsg, log, ctx)
-            if msg is not None and msg.robot in heard:
-                post(msg)
-
-        def on_trajectory(sample) -> None:
-            msg = bus.decode_sample(sample, bus.TrajectoryMsg, log, ctx)
-            if msg is not None and msg.final:
-                final.set()
-            elif msg is not None:
-                post(msg)
-
-        def on_sim_alive(sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                with mail:
-                    sim_gone.set()
-                    mail.notify()
-
-        subs = [
-            session.declare_queryable(bus.key(f, "assign", "*"), on_assign_query),
-            session.declare_queryable(bus.key(f, "coverage", "map"), on_map_query),
-            session.declare_queryable(bus.key(f, "sim", "history"), on_history_query),
-            session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
-            session.declare_subscriber(bus.key(f, "sim", "trajectory"), on_trajectory),
-            session.liveliness().declare_subscriber(bus.alive_key(f, "sim"), on_sim_alive),
-        ]
-        ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
-        log.info("coordinator ready: %d cells, %d robots", world.n_cells, len(robots))
-        reason = "stopped"
-        last_progress = 0.0
-        logged = 0
-        batches: deque[tuple[float, bus.TrajectoryMsg]] = deque()  # (arrival, batch)
-        held: list[bus.IntentMsg] = []  # intents newer than the batches heard so far
-
-        def counted(batch: bus.TrajectoryMsg) -> bool:
-            """Every intent the batch counts has been heard (the lockstep barrier)."""
-            return all(heard[r] >= n for r, n in batch.seen.items()
-                       if r in heard and r not in batch.lost)
-
-        while not stop.is_set():
-            with mail:
-                mail.wait_for(lambda: inbox or stop.is_set() or sim_gone.is_set(),
-                              timeout=PROGRESS_EVERY_S)
-                items = list(inbox)
-                inbox.clear()
-            for msg in items:
-                if isinstance(msg, bus.IntentMsg):
-                    heard[msg.robot] = max(heard[msg.robot], msg.seq)
-                    held.append(msg)
-                else:
-                    batches.append((time.monotonic(), msg))
-            if sim_gone.is_set() and not batches:
-                reason = "simulator lost"
-                log.error("the simulator is gone")
-                break
-            ack = None
-            if batches:  # (4)
-                arrived, batch = batches[0]
-                late = time.monotonic() - arrived > bus.BARRIER_TIMEOUT_S
-                if late:
-                    log.warning("tick %d: intents the batch counts did not come in %.0f s",
-                                batch.tick, bus.BARRIER_TIMEOUT_S)
-                if counted(batch) or late:
-                    batches.popleft()
-                    # The policy sees what the batch counts and nothing newer: the
-                    # simulator goes on while it decides.
-                    due = [m for m in held if m.seq <= batch.seen.get(m.robot, 0)]
-                    held[:] = [m for m in held if m.seq > batch.seen.get(m.robot, 0)]
-                    with state:
-                        for msg in due:
-                            policy.on_intent(msg)
-                        ack = policy.on_batch(batch)
-            if ack is not None:
-                ack_pub.put(ack.encode())
-                for r in ack.assignments:
-                    assign_pubs[r].put(assignment(r).encode())
-            for line in policy.log[logged:]:
-                log.info("%s", line)
-            logged = len(policy.log)
-            if ack is not None and ack.end:
-                reason = ack.end
-                break
-            if time.monotonic() - last_progress > PROGRESS_EVERY_S:  # (5)
-                last_progress = time.monotonic()
-                with state:
-                    map_pub.put(snapshot().encode())
-                    progress_pub.put(bus.ProgressMsg(
-                        t=policy.t, coverage_pct=policy.book.coverage_pct,
-                        covered=int(policy.book.covered.sum()), n_cells=world.n_cells,
-                        robots={r: bus.RobotProgress(mode=policy.mode(r),
-                                                     alive=r in policy.book.alive)
-                                for r in robots}).encode())
-        done_pub.put(bus.DoneMsg(reason=reason, t=policy.t).encode())
-        log.info("t=%.1f run over: %s", policy.t, reason)
-        final.wait(5.0)  # the simulator's last rows
-        with state:
-            write_record(world, {r: np.array(v, dtype=float).reshape(-1, 4)
-                                 for r, v in policy.rows.items()},
-                         policy.book, reason == "complete", policy.t)  # (6)
-        ready.undeclare()
-        for s in subs:
-            s.undeclare()
-    return 0 if reason == "complete" else 1
+    return CoordinatorProcess(scenario, stop).run(listen, write_record)

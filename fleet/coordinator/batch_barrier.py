@@ -1,0 +1,61 @@
+"""The coordinator's lockstep barrier (pure): a trajectory batch is acted on only once
+every intent it counts has been heard, and the policy sees those intents and nothing
+newer.
+
+Each batch carries ``seen`` (how many answers the simulator had from each robot when it
+sent the batch); an intent carries its ``seq``.  The barrier holds intents and batches
+in arrival order and releases the oldest batch with exactly the intents whose ``seq``
+it counts; one that waited longer than a timeout is released with what has come (a
+lost message must not stop the run).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+from fleet.bus import IntentMsg, TrajectoryMsg
+
+
+@dataclass
+class BatchBarrier:
+    """Intents and batches in, (batch, the intents it counts) out."""
+
+    robots: list[str]
+    timeout_s: float
+    heard: dict[str, int] = field(init=False)  # the highest intent seq heard per robot
+    held: list[IntentMsg] = field(default_factory=list)  # newer than the batches released
+    batches: deque[tuple[float, TrajectoryMsg]] = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self.heard = dict.fromkeys(self.robots, 0)
+
+    def add_intent(self, msg: IntentMsg) -> None:
+        if msg.robot in self.heard:
+            self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
+            self.held.append(msg)
+
+    def add_batch(self, msg: TrajectoryMsg, arrived_s: float) -> None:
+        self.batches.append((arrived_s, msg))
+
+    def counted(self, batch: TrajectoryMsg) -> bool:
+        """Every intent the batch counts has been heard."""
+        return all(self.heard[r] >= n for r, n in batch.seen.items()
+                   if r in self.heard and r not in batch.lost)
+
+    def late(self, now_s: float) -> bool:
+        """The oldest batch has waited longer than the timeout."""
+        return bool(self.batches) and now_s - self.batches[0][0] > self.timeout_s
+
+    def release(self, now_s: float) -> tuple[TrajectoryMsg, list[IntentMsg]] | None:
+        """The oldest batch and the intents it counts, once they are all in (or it is
+        late); None while it waits or when there is no batch."""
+        if not self.batches:
+            return None
+        batch = self.batches[0][1]
+        if not (self.counted(batch) or self.late(now_s)):
+            return None
+        self.batches.popleft()
+        due = [m for m in self.held if m.seq <= batch.seen.get(m.robot, 0)]
+        self.held = [m for m in self.held if m.seq > batch.seen.get(m.robot, 0)]
+        return batch, due
