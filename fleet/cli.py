@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -342,6 +343,34 @@ def _wait_for_interrupt() -> None:
             time.sleep(1.0)
 
 
+INTERRUPTED_RECORDING_S = 5.0  # after Ctrl-C, rebuild the recording only if it is quick
+
+
+class _OutOfTimeError(Exception):
+    """The recording's time budget ran out."""
+
+
+def _rebuild_recording(out_dir: Path, budget_s: float | None) -> None:
+    """recording.rrd from the run record; given up (and said so) after ``budget_s``."""
+    from fleet.view.replay import ReplayError, build_recording
+
+    path = out_dir / "recording.rrd"
+    deadline = time.monotonic() + (budget_s if budget_s is not None else math.inf)
+
+    def on_step(t: float, end_t: float) -> None:
+        if time.monotonic() > deadline:
+            raise _OutOfTimeError
+
+    try:
+        build_recording(out_dir, str(path), None, on_step)
+    except (ReplayError, OSError) as exc:
+        err.print(escape(f"no recording: {exc}"))
+    except _OutOfTimeError:
+        path.unlink(missing_ok=True)
+        err.print(escape(f"interrupted: recording skipped (build it with `fleet replay "
+                         f"{out_dir}`)"))
+
+
 @app.command()
 def up(
     robots: Annotated[int | None, typer.Option(
@@ -389,7 +418,6 @@ def up(
     from fleet.core.fleet_world import build_world, spread_start_poses
     from fleet.run.up import supervise
 
-    _interrupt_on_signals()
     file_data = guarded(lambda: read_config_file(config)) if config is not None else {}
     if config is not None and isinstance(file_data.get("map"), str):
         file_data["map"] = str(config.parent / file_data["map"])  # relative to the file
@@ -419,6 +447,7 @@ def up(
         robot_radius_m=cfg.robot_radius_m, coverage_width_m=cfg.coverage_width_m,
         speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
         rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()))
+    _interrupt_on_signals()  # from here on, Ctrl-C and SIGTERM stop the fleet
     err.print(escape(f"fleet of {robots} on {map_path.name}, run record {out_dir}"))
     view_args: list[str] = []
     viewer_proc = web_url = None
@@ -445,12 +474,7 @@ def up(
         except KeyboardInterrupt:
             code = 130
     if not view_args and recording and (out_dir / "run.json").exists():
-        from fleet.view.replay import ReplayError, build_recording
-
-        try:
-            build_recording(out_dir, str(out_dir / "recording.rrd"))
-        except (ReplayError, OSError) as exc:
-            err.print(escape(f"no recording: {exc}"))
+        _rebuild_recording(out_dir, INTERRUPTED_RECORDING_S if code == 130 else None)
     record = out_dir / "run.json"
     if record.exists():
         import json

@@ -26,7 +26,7 @@ from conftest import BUNDLED_MAP, SMALL_MAP
 from fuzz_messages import bad_messages
 from recordings import last_scalar, recording_contents
 
-from fleet import bus
+from fleet import bus, cli
 from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
@@ -271,19 +271,27 @@ def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
         assert wait_for_line(out / "coordinator.log", "coordinator ready", 120.0) is not None
         assert wait_for_line(out / "sim.log", "tick 2000", 120.0) is not None
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
-        proc.communicate(timeout=60)
+        t0 = time.monotonic()
+        _, stderr = proc.communicate(timeout=60)
+        stopping_s = time.monotonic() - t0
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode != 0  # interrupted, not complete
+    # the parts' grace (15 s) and the recording's budget (5 s) bound the stop
+    assert stopping_s < 15.0 + cli.INTERRUPTED_RECORDING_S + 5.0
     record = json.loads((out / "run.json").read_text())
     assert record["completed"] is False
     assert (out / "trajectories.csv").stat().st_size > 1000
     assert no_process_left(str(out / "scenario.json"))
-    # the default recording is rebuilt from what was recorded
-    check_recording(out / "recording.rrd", sorted(record["robots"]),
-                    record["metrics"]["coverage_pct"], 0.05)
+    # the default recording is rebuilt from what was recorded, unless that takes longer
+    # than its budget (a loaded machine), which the terminal says
+    if (out / "recording.rrd").exists():
+        check_recording(out / "recording.rrd", sorted(record["robots"]),
+                        record["metrics"]["coverage_pct"], 0.05)
+    else:
+        assert "recording skipped (build it with `fleet replay" in stderr
 
 
 @pytest.mark.parametrize("bad", ["missing", "broken"])
