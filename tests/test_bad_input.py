@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from conftest import BUNDLED_MAP, SMALL_MAP, room, write_map
 from PIL import Image
+from typer.testing import CliRunner
 
+from fleet.cli import app
 from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
@@ -25,8 +27,16 @@ from fleet.core.run_record import prepare_run_dir
 
 
 def cli(*args: str, module: str = "fleet.cli", timeout: float = 120) -> subprocess.CompletedProcess:
+    """The command in a process of its own."""
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
                           text=True, timeout=timeout)
+
+
+def fleet(*args: str) -> subprocess.CompletedProcess:
+    """`fleet ARGS` in this process (the same Typer app, without a Python start-up)."""
+    result = CliRunner().invoke(app, list(args))
+    return subprocess.CompletedProcess(["fleet", *args], result.exit_code, result.stdout,
+                                       result.stderr)
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess, message: str) -> None:
@@ -50,7 +60,7 @@ def assert_one_line_error(proc: subprocess.CompletedProcess, message: str) -> No
     (["up", "--starts", "1,2;nan,3", "--robots", "2"], "starts must be 'x,y;x,y;...'"),
 ])
 def test_absurd_values_are_refused_in_one_line(tmp_path, args, message):
-    proc = cli(*args, "--out", str(tmp_path / "run"))
+    proc = fleet(*args, "--out", str(tmp_path / "run"))
     assert_one_line_error(proc, message)
     assert not (tmp_path / "run").exists()
 
@@ -58,13 +68,13 @@ def test_absurd_values_are_refused_in_one_line(tmp_path, args, message):
 def test_out_must_be_a_new_or_empty_folder_or_an_old_run_with_force(tmp_path):
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    assert_one_line_error(cli("up", "--out", str(a_file)), "exists and is not a directory")
-    assert_one_line_error(cli("plan", "--out", str(a_file)), "exists and is not a directory")
+    assert_one_line_error(fleet("up", "--out", str(a_file)), "exists and is not a directory")
+    assert_one_line_error(fleet("plan", "--out", str(a_file)), "exists and is not a directory")
     old = tmp_path / "old"
     old.mkdir()
     (old / "run.json").write_text("{}")
     (old / "sim.log").write_text("")
-    assert_one_line_error(cli("up", "--out", str(old)), "already holds a run record; choose a "
+    assert_one_line_error(fleet("up", "--out", str(old)), "already holds a run record; choose a "
                                                         "new --out; pass --force to replace it")
     (tmp_path / "home").mkdir()
     (tmp_path / "home" / "notes.txt").write_text("mine")
@@ -99,11 +109,11 @@ def test_huge_images_and_lattices_are_refused_with_the_limit(tmp_path):
                         "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
         with pytest.raises(MapError, match=message):
             load_map(path)
-    assert_one_line_error(cli("plan", "--map", str(path)), "more pixels than the 25,000,000")
+    assert_one_line_error(fleet("plan", "--map", str(path)), "more pixels than the 25,000,000")
     coarse = write_map(tmp_path, room(200, 200), name="coarse", resolution=0.5)
     with pytest.raises(MapError, match=r"a lattice of [\d,]+ pixels, more than the 40,000,000"):
         prepare_floor(load_map(coarse), RobotSpec(0.03), "center")  # 49 x 49 sub-pixels
-    assert_one_line_error(cli("plan", "--map", str(coarse), "--robot-radius", "0.03"),
+    assert_one_line_error(fleet("plan", "--map", str(coarse), "--robot-radius", "0.03"),
                           "more than the 40,000,000 this program takes")
     absurd = write_map(tmp_path, room(50, 50), name="absurd", resolution=1000)
     with pytest.raises(MapError, match=r"'resolution' must be in \(0, 1\] m/px"):
@@ -144,7 +154,7 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
 
 
 def test_help_keeps_its_units():
-    proc = cli("plan", "--help")
+    proc = fleet("plan", "--help")
     assert proc.returncode == 0 and "Robot radius (m)" in " ".join(proc.stdout.split())
 
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
+from typer.testing import CliRunner
 
 from decomposition import Method
+from fleet.cli import app
 from fleet.core.choices import FaultKind, Rule
 from fleet.core.fleet_scenario import (
     FleetScenario,
@@ -78,12 +77,11 @@ def test_fleet_up_refuses_bad_settings_before_starting_anything(tmp_path, config
     path = tmp_path / "c[bold].yaml"  # markup-like text in a path is printed as it is
     path.write_text(config)
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "fleet.cli", "up", "--config", str(path),
-                           "--out", str(out), *args], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    assert message in proc.stderr and "Traceback" not in proc.stderr
+    result = CliRunner().invoke(app, ["up", "--config", str(path), "--out", str(out), *args])
+    assert result.exit_code == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert result.exception is None or isinstance(result.exception, SystemExit)  # no crash
     if "cannot read" not in message and "mapping" not in message:
-        assert "c[bold].yaml" in proc.stderr or "--speed" in message
-    assert len(proc.stderr.strip().splitlines()) == 1
+        assert "c[bold].yaml" in result.stderr or "--speed" in message
+    assert len(result.stderr.strip().splitlines()) == 1
     assert not out.exists()  # nothing written
