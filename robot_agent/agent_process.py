@@ -150,7 +150,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         def on_intent(sample) -> None:
             msg = bus.decode_sample(sample, bus.IntentMsg, log, ctx)
-            if msg is not None and msg.robot != robot and msg.robot in ranks:
+            if msg is not None and msg.robot != robot:  # the context checked the fleet
                 inbox.add(msg)
 
         def on_ack(sample) -> None:

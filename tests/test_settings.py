@@ -24,6 +24,7 @@ def test_flags_win_over_the_file_and_the_rest_comes_from_the_file():
     assert (cfg.robots, cfg.seed, cfg.rule, cfg.speed) == (1, 5, Rule.HEURISTIC, "max")
     assert cfg.sim.faults[0].kind is FaultKind.DIE and cfg.method is Method.GEODESIC
     assert layered_config({}, None, {}).robots == 3  # the defaults
+    assert layered_config({}, None, {"speed": "20"}).speed == 20.0  # --speed 20
 
 
 def test_yaml_1_1_numbers_written_as_strings_are_numbers():

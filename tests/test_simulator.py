@@ -19,7 +19,7 @@ from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
 from fleet.core.maps import FREE, OCCUPIED, OccupancyMap
 from fleet.sim.lidar import LidarSpec
 from fleet.sim.scenario import sim_config
-from fleet.sim.sim_clock import SimClock, parse_speed
+from fleet.sim.sim_clock import SimClock
 from fleet.sim.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
 
 FAST = DriveLimits(max_speed_mps=1.0, max_turn_rate_rps=3.0, max_accel_mps2=100.0,
@@ -270,9 +270,6 @@ def test_clock_paces_sim_time():
     wall[0] += 1.0  # late: no sleep
     assert clock.wait_until(6.0) == 0.0
     assert SimClock(None, now=lambda: 0.0, sleep=sleep).wait_until(1e9) == 0.0
-    assert parse_speed("max") is None and parse_speed("20") == 20.0
-    with pytest.raises(ValueError, match="number or 'max'"):
-        parse_speed("fast")
 
 
 def chain(rng, n: int, cell: float = 0.294) -> np.ndarray:

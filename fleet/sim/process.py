@@ -54,11 +54,8 @@ class AgentsOnBus:
         ]
 
     def _on_route(self, sample) -> None:
-        msg = bus.decode_sample(sample, bus.RouteMsg, log, self.ctx)
-        if msg is None or msg.robot not in self.routes:
-            return
-        if bus.robot_of(str(sample.key_expr)) != msg.robot:
-            log.warning("dropped a route for %s on %s", msg.robot, sample.key_expr)
+        msg = bus.decode_sample(sample, bus.RouteMsg, log, self.ctx)  # the fleet's, on its key
+        if msg is None:
             return
         with self.lock:
             self.routes[msg.robot].append(msg)

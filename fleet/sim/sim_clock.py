@@ -38,15 +38,3 @@ class SimClock:
             return delay
         return 0.0
 
-
-def parse_speed(text: str) -> float | None:
-    """``max`` -> None, else a positive factor of real time."""
-    if text.strip().lower() == "max":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"speed must be a number or 'max', got {text!r}") from None
-    if not value > 0:
-        raise ValueError(f"speed must be > 0, got {text!r}")
-    return value
