@@ -303,9 +303,12 @@ class FleetContext(msgspec.Struct, frozen=True):
                 raise MessageError(f"names cell {top}, the grid has {self.n_cells}")
         robot = getattr(msg, "robot", None)
         if robot is not None and key_expr:
-            parts = str(key_expr).split("/")
-            if len(parts) >= 4 and parts[2] in ("robot", "assign") and parts[3] != robot:
-                raise MessageError(f"a message of {robot} on {parts[3]}'s key")
+            try:
+                owner = robot_of(key_expr)
+            except MessageError:
+                return  # a key of no robot (queries, fleet-wide keys)
+            if owner != robot:
+                raise MessageError(f"a message of {robot} on {owner}'s key")
 
 
 def decode_sample(sample, expected: type[Message], log,

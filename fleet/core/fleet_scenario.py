@@ -108,15 +108,11 @@ class SimSettings(Settings):
     faults: Annotated[list[FaultSettings], msgspec.Meta(max_length=1000)] = []
 
 
-class FleetConfig(Settings):
-    """What a user sets for ``fleet up`` (file, then flags); see the module docstring."""
+class RunChoices(Settings):
+    """What the user's settings and the resolved scenario share."""
 
-    robots: Annotated[int, msgspec.Meta(ge=1, le=MAX_ROBOTS)] = 3
-    map: str | None = None  # None: the bundled map
     robot_radius_m: Radius = 0.15
     coverage_width_m: Positive | None = None
-    starts: list[tuple[Finite, Finite]] | None = None
-    speed: Speed = "max"
     seed: Seed = 0
     method: Method = Method.GEODESIC
     rule: Rule = Rule.ZIGZAG
@@ -124,11 +120,20 @@ class FleetConfig(Settings):
     sim: SimSettings = SimSettings()
 
 
+class FleetConfig(RunChoices):
+    """What a user sets for ``fleet up`` (file, then flags); see the module docstring."""
+
+    robots: Annotated[int, msgspec.Meta(ge=1, le=MAX_ROBOTS)] = 3
+    map: str | None = None  # None: the bundled map
+    starts: list[tuple[Finite, Finite]] | None = None
+    speed: Speed = "max"
+
+
 class RobotStart(Settings):
     start: tuple[Finite, Finite, Finite]  # x [m], y [m], theta [rad]
 
 
-class FleetScenario(Settings):
+class FleetScenario(RunChoices, kw_only=True):
     """The resolved run every fleet process reads (``scenario.json``).
 
     ``speed`` None runs the simulator in lockstep as fast as possible, a number paces it
@@ -139,14 +144,7 @@ class FleetScenario(Settings):
     map: str
     robots: Annotated[dict[RobotId, RobotStart], msgspec.Meta(min_length=1,
                                                               max_length=MAX_ROBOTS)]
-    robot_radius_m: Radius = 0.15
-    coverage_width_m: Positive | None = None
     speed: Annotated[float, msgspec.Meta(gt=0, le=MAX_SPEED)] | None = None
-    seed: Seed = 0
-    method: Method = Method.GEODESIC
-    rule: Rule = Rule.ZIGZAG
-    max_sim_s: MaxSimS = 36_000.0
-    sim: SimSettings = SimSettings()
     out: str = "runs/fleet"
 
     @property
