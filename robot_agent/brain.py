@@ -104,6 +104,11 @@ class AgentBrain:
         self.route: list[int] = []
         self.peers: dict[str, PeerView] = {}
         self.bodies: dict[str, np.ndarray] = {}  # lost robots: the cells their body blocks
+        self.body_xy: dict[str, tuple[float, float]] = {}  # and where they stand [m]
+        # (blocked_padded, reachable) of the lattice, lost bodies included: what routes
+        # to visit points are planned and checked on.
+        fl = self.world.floor
+        self.lattice: tuple[np.ndarray, np.ndarray] = (fl.blocked_padded, fl.reachable)
         self.waited = 0
         self.last_tick = 0
         self.avoid: dict[int, int] = {}  # cell -> ticks left
@@ -140,6 +145,8 @@ class AgentBrain:
         if robot != self.robot:
             self.peers.pop(robot, None)
             self.bodies[robot] = np.nonzero(self.world.cells_under_body((x, y)))[0]
+            self.body_xy[robot] = (x, y)
+            self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
@@ -159,6 +166,7 @@ class AgentBrain:
         fl = self.world.floor
         here = np.array([x, y])
         blocked = self.blocked_cells()
+        static = (fl.blocked_padded, fl.reachable)
         while self.visits:
             points = np.array([p[:2] for p in self.visits])
             order = np.argsort(np.hypot(*(points - here).T))
@@ -168,52 +176,69 @@ class AgentBrain:
                 return None  # every pending point is near a peer: wait
             goal = self.visits.pop(free[0])
             self.tried.append(goal[:2].copy())
-            a_r, a_c = fl.lattice.world_to_pixel(np.array(x), np.array(y))
-            b_r, b_c = fl.lattice.world_to_pixel(np.array(goal[0]), np.array(goal[1]))
-            a = np.array([float(a_r), float(a_c)])
-            b = np.array([float(b_r), float(b_c)])
-            if segment_is_clear(fl.blocked_padded, a[0], a[1], b[0], b[1], fl.clear_radius_px):
-                self.pending_resume = (int(goal[2]), int(goal[3]))
-                return goal[None, :2]
-            origin = (int(goal[2]), int(goal[3]))
-            target = np.zeros_like(fl.reachable)
-            target[origin] = True
-            # From a visit point, go back the way the point was reached (its origin); from
-            # a cell, by its anchor, whose own pixel is reachable in a checked straight move.
-            lead = np.zeros((0, 2))
-            if self.resume is not None:
-                start = self.resume
-            else:
-                start = self._way_out(a)
-                if start is None:
-                    anchor = self.world.grid.anchors[self.state.cell]
-                    start = (int(anchor[0]), int(anchor[1]))
-                lead = np.array([[start[0] + 0.5, start[1] + 0.5]])
-            pixels = pixel_path(fl.reachable, start, target)
-            if pixels is None:
-                continue
-            # The first leg, from where the robot stands (within the controller's few
-            # millimetres of a checked point) to a pixel it came from, is not re-checked.
-            rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
-            rest = shortcut_polyline(fl.blocked_padded, rest, fl.clear_radius_px)
-            if not polyline_is_clear(fl.blocked_padded, rest, fl.clear_radius_px):
-                continue
-            self.pending_resume = origin
-            return self.world.to_xy(self._skip_ahead(a, np.concatenate([lead, rest])))
+            # Around lost bodies first; a robot standing closer to a body than that
+            # allows (it drove up before the body was lost) gets the map's own routes.
+            route = self._route_to(here, goal, self.lattice)
+            if route is None and self.body_xy:
+                route = self._route_to(here, goal, static)
+            if route is not None:
+                return route
         return None
 
-    def _skip_ahead(self, here_px: np.ndarray, route_px: np.ndarray) -> np.ndarray:
+    def _route_to(self, here: np.ndarray, goal: np.ndarray,
+                  lattice: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+        """A route [m] from ``here`` [m] to a visit point (x, y, origin row, origin col)
+        checked on ``lattice`` (blocked_padded, reachable), or None."""
+        fl = self.world.floor
+        blocked_padded, reachable = lattice
+        a_r, a_c = fl.lattice.world_to_pixel(np.array(here[0]), np.array(here[1]))
+        b_r, b_c = fl.lattice.world_to_pixel(np.array(goal[0]), np.array(goal[1]))
+        a = np.array([float(a_r), float(a_c)])
+        b = np.array([float(b_r), float(b_c)])
+        if segment_is_clear(blocked_padded, a[0], a[1], b[0], b[1], fl.clear_radius_px):
+            self.pending_resume = (int(goal[2]), int(goal[3]))
+            return goal[None, :2]
+        origin = (int(goal[2]), int(goal[3]))
+        target = np.zeros_like(reachable)
+        target[origin] = True
+        # From a visit point, go back the way the point was reached (its origin); from
+        # a cell, by its anchor, whose own pixel is reachable in a checked straight move.
+        lead = np.zeros((0, 2))
+        if self.resume is not None:
+            start = self.resume
+        else:
+            start = self._way_out(a, lattice)
+            if start is None:
+                anchor = self.world.grid.anchors[self.state.cell]
+                start = (int(anchor[0]), int(anchor[1]))
+            lead = np.array([[start[0] + 0.5, start[1] + 0.5]])
+        pixels = pixel_path(reachable, start, target)
+        if pixels is None:
+            return None
+        # The first leg, from where the robot stands (within the controller's few
+        # millimetres of a checked point) to a pixel it came from, is not re-checked.
+        rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
+        rest = shortcut_polyline(blocked_padded, rest, fl.clear_radius_px)
+        if not polyline_is_clear(blocked_padded, rest, fl.clear_radius_px):
+            return None
+        self.pending_resume = origin
+        return self.world.to_xy(self._skip_ahead(a, np.concatenate([lead, rest]),
+                                                 blocked_padded))
+
+    def _skip_ahead(self, here_px: np.ndarray, route_px: np.ndarray,
+                    blocked_padded: np.ndarray) -> np.ndarray:
         """The route from its farthest vertex that a checked straight move from where
         the robot stands (``here_px``) reaches: no trip back to a visit point's origin
         when the way on is clear from the point itself (a stop and two turns saved)."""
         fl = self.world.floor
         for k in range(len(route_px) - 1, 0, -1):
-            if segment_is_clear(fl.blocked_padded, here_px[0], here_px[1], route_px[k, 0],
+            if segment_is_clear(blocked_padded, here_px[0], here_px[1], route_px[k, 0],
                                 route_px[k, 1], fl.clear_radius_px):
                 return route_px[k:]
         return route_px
 
-    def _way_out(self, here_px: np.ndarray, search_px: int = 8) -> tuple[int, int] | None:
+    def _way_out(self, here_px: np.ndarray, lattice: tuple[np.ndarray, np.ndarray],
+                 search_px: int = 8) -> tuple[int, int] | None:
         """The nearest reachable lattice pixel the robot can drive to straight from where
         it stands (``here_px``, lattice (row, col)), or None.
 
@@ -221,17 +246,18 @@ class AgentBrain:
         after a bump, so this one leg is checked with its true radius from a point
         LEAVE_PX along it: it must lead away from whatever the robot touches."""
         fl = self.world.floor
+        blocked_padded, reachable = lattice
         true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
         r0, c0 = int(here_px[0]), int(here_px[1])
-        h, w = fl.reachable.shape
+        h, w = reachable.shape
         top, left = max(r0 - search_px, 0), max(c0 - search_px, 0)
-        rows, cols = np.nonzero(fl.reachable[top:min(r0 + search_px + 1, h),
-                                             left:min(c0 + search_px + 1, w)])
+        rows, cols = np.nonzero(reachable[top:min(r0 + search_px + 1, h),
+                                          left:min(c0 + search_px + 1, w)])
         goals = np.column_stack([rows + top + 0.5, cols + left + 0.5])
         gaps = np.hypot(*(goals - here_px).T)
         for k in np.argsort(gaps)[:64]:
             lead = here_px + (goals[k] - here_px) * min(LEAVE_PX / max(gaps[k], 1e-9), 1.0)
-            if segment_is_clear(fl.blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
+            if segment_is_clear(blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
                                 true_px):
                 return int(goals[k][0]), int(goals[k][1])
         return None
@@ -375,11 +401,14 @@ class AgentBrain:
             return self._hold(WAIT_WAKE_TICKS, newly)
         if not self.route and not self.targets().any() and not self.visits:
             self.route = self._parking_route()
-        if not self.route and self.targets().any() and self.waited > YIELD_TICKS and \
-                any(p.rank < self.rank for p in self.peers.values()):
+        outranked = any(p.rank < self.rank for p in self.peers.values())
+        if not self.route and self.targets().any() and \
+                self.waited > (YIELD_TICKS if outranked else 2 * YIELD_TICKS):
             # Two robots can each stand beside the other's last cells and wait for good
             # (turtlebot3_world, a robot lost at 60 s): the one without priority steps
-            # aside, as an idle robot would.
+            # aside, as an idle robot would.  When it cannot (a lost body and a wall
+            # box it in: turtlebot3_world, a robot lost at 72 s), the one with priority
+            # steps aside later, so the other gets out.
             self.route = self._parking_route()
             if self.route:
                 self.waited = 0

@@ -8,12 +8,15 @@ from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
 from fleet.coordinator.completion_book import share_points
+from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
-from fleet.run.fleet_loop import run_fleet
+from fleet.run.fleet_loop import BrainsInProcess, FleetResult, PolicyInProcess, run_fleet
+from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
+from robot_agent.brain import AgentBrain
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +72,61 @@ def test_a_lost_robot_hands_its_cells_to_the_others(small_world):
     assert recomputed_coverage(occ, result) >= 95.0
     assert_never_touching(occ, result)
     assert not sim.states["robot_2"].alive
+
+
+class AgentKilledAt(BrainsInProcess):
+    """The agents of this process, but ``robot``'s agent stops answering at sim time
+    ``at_s`` and is reported gone ``lag_s`` later, as a SIGKILL of its process and the
+    lapse of its liveliness token are on the bus (its base drives out the route it had,
+    then stands)."""
+
+    def __init__(self, brains, policy, sim, robot: str, at_s: float, lag_s: float) -> None:
+        super().__init__(brains, policy)
+        self.sim, self.robot, self.at_s, self.lag_s = sim, robot, at_s, lag_s
+        self.reported = False
+
+    def ask(self, event) -> None:
+        if event.robot == self.robot and self.sim.t >= self.at_s:
+            self.last = None
+            return
+        super().ask(event)
+
+    def gone(self) -> list[str]:
+        if not self.reported and self.sim.t >= self.at_s + self.lag_s:
+            self.reported = True
+            return [self.robot]
+        return []
+
+
+def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0) -> tuple[str, FleetResult]:
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+    robots = sorted(starts)
+    sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
+    policy = CoordinatorPolicy(world, robots, starts, max_sim_s=5000)
+    brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
+    for r, brain in brains.items():
+        brain.assign(policy.book.cells_of(r), policy.book.revision)
+    agents = AgentKilledAt(brains, policy, sim, "robot_2", at_s, lag_s)
+    end = run_lockstep(FleetStepper(sim, starts), agents, PolicyInProcess(policy, brains),
+                       lockstep=True, stopped=lambda: False)
+    trajectories = {r: np.array(v, dtype=float).reshape(-1, 4) for r, v in policy.rows.items()}
+    return end, FleetResult(trajectories, end == "complete", policy.t, 0.0,
+                            policy.book.coverage_pct, len(sim.collisions), policy.repartitions,
+                            policy.log)
+
+
+@pytest.mark.parametrize("at_s", [30.0, 65.0, 72.5, 120.0, 180.0])
+def test_an_agent_killed_at_any_moment_leaves_no_floor_behind(small_world, at_s):
+    """The in-process twin of the runtime's kill test, at fixed moments.  At 65 s the
+    survivors once drove their visit routes into the lost body and gave up on half the
+    completion points (94.4 %); at 72.5 s the robot with priority and an idle one boxed
+    in by the body and a wall waited for each other for good ("stalled", 90 %)."""
+    occ, world = small_world
+    end, result = run_with_agent_killed(occ, world, at_s)
+    assert end == "complete"
+    assert any("robot_2 lost" in e for e in result.events)
+    assert recomputed_coverage(occ, result) >= 96.0
+    assert_never_touching(occ, result)
 
 
 def test_coverage_book_is_a_grow_only_union(small_world):

@@ -59,8 +59,16 @@ class CompletionBook:
         gap = np.hypot(*(self.points[todo, None, :2] - xy[None, :, :]).transpose(2, 0, 1))
         self.done[todo[(gap <= REACH_M).any(axis=1)]] = True
 
-    def robot_lost(self, robot: str, world: FleetWorld, here: dict[str, np.ndarray]) -> bool:
-        """A lost robot's points go to the robots at ``here`` [m]; True if it had any."""
+    def robot_lost(self, robot: str, world: FleetWorld, here: dict[str, np.ndarray],
+                   body_xy: tuple[float, float] | None = None) -> bool:
+        """A lost robot's points go to the robots at ``here`` [m]; True if it had any.
+        Points under its body (``body_xy`` [m]; see ``FleetWorld.under_body``) are given
+        up, whoever held them: no robot can stand there."""
+        if body_xy is not None:
+            under = world.under_body(self.points[:, :2], body_xy) & ~self.done
+            if under.any():
+                self.done[under] = True
+                self.revision += 1
         mine = np.nonzero((self.owner == self.robots.index(robot)) & ~self.done)[0]
         here = {r: xy for r, xy in here.items() if r != robot}
         if not mine.size or not here:
@@ -100,10 +108,11 @@ class CompletionBook:
         return True
 
 
-def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str]
-                    ) -> CompletionBook:
+def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
+                    bodies: tuple[tuple[float, float], ...] = ()) -> CompletionBook:
     """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as visit
-    points shared among the ``alive`` robots where they stand (see ``share_points``)."""
+    points shared among the ``alive`` robots where they stand (see ``share_points``);
+    none under a lost robot's body (``bodies``: where they stand [m])."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     swept = np.zeros(fl.occ.shape, dtype=bool)
@@ -126,6 +135,8 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str]
         origin = origins[int(index)]
         points.append([float(x), float(y), origin[0], origin[1]])
     points = np.array(points, dtype=float).reshape(-1, 4)
+    for xy in bodies:
+        points = points[~world.under_body(points[:, :2], xy)]
     if not alive:
         return CompletionBook(robots, points[:0], np.zeros(0))
     here = {r: np.array(rows[r][-1][1:3]) for r in alive}

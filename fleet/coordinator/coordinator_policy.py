@@ -53,6 +53,7 @@ class CoordinatorPolicy:
         self.intents = {}
         self.log = []
         self.lost: list[str] = []
+        self.bodies: dict[str, tuple[float, float]] = {}  # where lost robots stand [m]
         self.t = 0.0
         self.completing_t: float | None = None
         self.last_rebalance = -np.inf
@@ -132,7 +133,8 @@ class CoordinatorPolicy:
         if self.book.complete and self.completing_t is None:
             self.completing_t = self.t
             self.last_rebalance = self.t  # idle robots have not heard of their points yet
-            self.visits = completion_book(self.world, self.rows, alive)
+            self.visits = completion_book(self.world, self.rows, alive,
+                                          tuple(self.bodies.values()))
             ack.visits = self.visit_points()
             self._points_sent(batch.tick)
             self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
@@ -159,7 +161,9 @@ class CoordinatorPolicy:
             ack.lost[r] = (float(body_xy[0]), float(body_xy[1]))
             ack.assignments = self.assignments()
             self.log.append(f"t={self.t:.1f} {r} lost: its cells go to the others")
-            if self.visits is not None and self.visits.robot_lost(r, self.world, self.here()):
+            self.bodies[r] = (float(body_xy[0]), float(body_xy[1]))
+            if self.visits is not None and self.visits.robot_lost(r, self.world, self.here(),
+                                                                  self.bodies[r]):
                 ack.visits = self.visit_points()
                 self._points_sent(ack.tick)
 

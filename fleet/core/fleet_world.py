@@ -75,12 +75,42 @@ class FleetWorld:
             px = shortcut_polyline(self.floor.blocked_padded, px, self.floor.clear_radius_px)
         return self.to_xy(px[1:])
 
-    def cells_under_body(self, xy: tuple[float, float]) -> np.ndarray:
-        """Cells whose anchor lies within two radii and BODY_GUARD_M of a standing body
-        at ``xy`` [m]: no robot can stand there (bool mask)."""
+    def under_body(self, points: np.ndarray, xy: tuple[float, float]) -> np.ndarray:
+        """Bool per point of an (N, 2) array [m]: within two radii and BODY_GUARD_M of a
+        standing body at ``xy`` [m], so no robot centre can be there."""
         reach = 2 * self.floor.robot.radius_m + BODY_GUARD_M
-        anchors = self.to_xy(self.grid.anchors)
-        return np.hypot(*(anchors - np.asarray(xy, dtype=float)).T) < reach
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        return np.hypot(*(points - np.asarray(xy, dtype=float)).T) < reach
+
+    def cells_under_body(self, xy: tuple[float, float]) -> np.ndarray:
+        """Cells whose anchor is under a standing body at ``xy`` [m] (bool mask)."""
+        return self.under_body(self.to_xy(self.grid.anchors), xy)
+
+    def lattice_with_bodies(self, bodies: list[tuple[float, float]]
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """(blocked_padded, reachable) of the planning lattice with each standing body at
+        (x, y) [m] an obstacle: lattice pixels within its radius and BODY_GUARD_M are
+        blocked, so a route checked against them keeps a robot's centre as far from the
+        body as ``under_body`` says, and its base does not stop for the body; reachable
+        centres are the ones at least that far."""
+        fl = self.floor
+        blocked, reachable = fl.blocked_padded.copy(), fl.reachable.copy()
+        h, w = reachable.shape
+        body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + BODY_GUARD_M) / \
+            fl.lattice.resolution_m
+        keep_px = body_px + fl.clear_radius_px
+        span = int(np.ceil(keep_px)) + 2
+        for x, y in bodies:
+            r, c = (float(v) for v in fl.lattice.world_to_pixel(np.array(x), np.array(y)))
+            r0, r1 = max(int(r) - span, 0), min(int(r) + span + 1, h)
+            c0, c1 = max(int(c) - span, 0), min(int(c) + span + 1, w)
+            if r0 >= r1 or c0 >= c1:
+                continue
+            rows, cols = np.mgrid[r0:r1, c0:c1]
+            gap = np.hypot(rows + 0.5 - r, cols + 0.5 - c)
+            blocked[r0 + 1:r1 + 1, c0 + 1:c1 + 1] |= gap < body_px
+            reachable[r0:r1, c0:c1] &= gap >= keep_px
+        return blocked, reachable
 
     def neighbours_of(self, cell: int) -> list[int]:
         return [int(c) for c in self.grid.neighbours[cell] if c >= 0]
