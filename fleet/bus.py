@@ -61,6 +61,7 @@ MAX_CELLS, MAX_POINTS, MAX_ROBOTS = 4_000_000, 200_000, 256
 Cells = Annotated[list[Cell], msgspec.Meta(max_length=MAX_CELLS)]
 Points = Annotated[list[XY], msgspec.Meta(max_length=MAX_POINTS)]
 Text = Annotated[str, msgspec.Meta(max_length=200)]
+MAX_LOOKAHEAD_M = 10.0
 
 
 class MessageError(ValueError):
@@ -145,7 +146,8 @@ class RouteMsg(Message, tag="route"):
     """The agent's answer to event ``seq``: follow ``waypoints`` [m] as route
     ``route_id``; with ``append``, extend the route being followed (no waypoints and
     ``append``: go on as you are); no waypoints: stand still and send a ``wake`` event
-    after ``wake_ticks`` ticks (0: only on news)."""
+    after ``wake_ticks`` ticks (0: only on news).  ``lookahead_m`` > 0: send a
+    ``near_end`` event once the robot is that close to the last waypoint [m]."""
 
     robot: RobotId
     seq: Count
@@ -153,6 +155,7 @@ class RouteMsg(Message, tag="route"):
     waypoints: Points = []
     append: bool = False
     wake_ticks: Count = 0
+    lookahead_m: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_LOOKAHEAD_M)] = 0.0
 
 
 class IntentMsg(Message, tag="intent"):

@@ -32,12 +32,14 @@ def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:
 def respond(brain: AgentBrain, event: EventMsg) -> tuple[IntentMsg, RouteMsg]:
     """The brain's decision on a base event, as the intent (for peers and coordinator)
     and the route (for the base)."""
-    decision = brain.decide(event.kind, event.tick, event.x, event.y)
+    decision = brain.decide(event.kind, event.tick, event.x, event.y, event.seq,
+                            event.route_id)
     new_route = len(decision.waypoints) > 0
     route = RouteMsg(robot=brain.robot, seq=event.seq,
                      route_id=event.seq if new_route else event.route_id,
                      waypoints=[(float(x), float(y)) for x, y in decision.waypoints],
-                     append=decision.append, wake_ticks=max(decision.wake_ticks, 0))
+                     append=decision.append, wake_ticks=max(decision.wake_ticks, 0),
+                     lookahead_m=decision.lookahead_m)
     intent = IntentMsg(robot=brain.robot, seq=event.seq, tick=event.tick,
                        cell=max(brain.state.cell, 0),
                        next=[brain.heading_to] if brain.heading_to >= 0 else [],

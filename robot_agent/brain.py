@@ -44,6 +44,9 @@ LEAVE_PX = 0.25  # see AgentBrain._way_out
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
 YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
+# A move to a cell asks its base for NEAR_END this far before the anchor [m]: braking
+# from full speed takes 0.09 m plus a tick, so a move planned then drives on through.
+LOOKAHEAD_M = 0.15
 
 
 class Mode(StrEnum):
@@ -68,6 +71,7 @@ class Decision:
     wake_ticks: int
     covered: list[int]
     append: bool = False
+    lookahead_m: float = 0.0  # ask the base for NEAR_END this far before the end [m]
 
 
 @dataclass
@@ -117,6 +121,8 @@ class AgentBrain:
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.pending_resume: tuple[int, int] | None = None
         self.mode = Mode.STARTING
+        self.early = False  # the robot has arrived, for planning, at the route it drives out
+        self.extension: tuple[int, np.ndarray] | None = None  # (seq, waypoints) appended
 
     # -- inputs from the bus ---------------------------------------------------------
     def assign(self, cells: list[int], revision: int) -> None:
@@ -355,22 +361,33 @@ class AgentBrain:
         return [cell]
 
     # -- events ----------------------------------------------------------------------
-    def decide(self, event: EventKind, tick: int, x: float, y: float) -> Decision:
-        """The answer to ``event`` of the robot base at simulator tick ``tick``, the robot
-        standing at (x, y) [m]."""
+    def decide(self, event: EventKind, tick: int, x: float, y: float, seq: int = 0,
+               route_id: int = -1) -> Decision:
+        """The answer to event ``seq`` of the robot base at simulator tick ``tick``, the
+        robot standing at (x, y) [m]; ``route_id``: the route the event is about."""
         elapsed = max(tick - self.last_tick, 0)
         self.last_tick = tick
         self.avoid = {c: t - elapsed for c, t in self.avoid.items() if t > elapsed}
         if self.mode == Mode.WAITING:
             self.waited += elapsed
         newly: list[int] = []
+        if event == EventKind.NEAR_END:
+            return self._near_end(x, y, seq)
+        extension, self.extension = self.extension, None
         if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
+            self.early = False
             self._abandon_move()
             if event == EventKind.BUMPED:
                 self.resume = None
         elif event == EventKind.DONE and self.driving:
             self.driving = False
-            if self.target >= 0:
+            if extension is not None and route_id != extension[0]:
+                # The extension came after the robot had stopped (a paced run): it stands
+                # at the cell it arrived at early; plan on from there.
+                self.target, self.route = -1, []
+            elif self.early:
+                self.early = False
+            elif self.target >= 0:
                 newly += self._arrive()
                 self.resume = None
             else:
@@ -385,6 +402,27 @@ class AgentBrain:
                 return self._hold(0, newly)
             newly += self._cover(self.state.cell)
         return self._next(x, y, newly)
+
+    def _near_end(self, x: float, y: float, seq: int) -> Decision:
+        """The robot is about to reach the cell it drives to: arrive there for planning
+        and, when the next move is to a cell, append it to the route, so that the robot
+        does not brake (a straight lane is driven through).  Anything else (a hold, a
+        visit point, parking) waits for the robot to stop: ``early``."""
+        go_on = Decision(np.zeros((0, 2)), 0, [], append=True)
+        if not self.driving or self.target < 0 or self.early or self.mode != Mode.MOVING:
+            return go_on
+        newly = self._arrive()
+        self.early = True
+        if not self.route and not self.targets().any():
+            return Decision(go_on.waypoints, 0, newly, append=True)
+        decision = self._next(x, y, newly)
+        if self.target < 0 or not len(decision.waypoints):
+            self.driving = True  # the base drives on to the old end and reports done
+            return Decision(go_on.waypoints, 0, decision.covered, append=True)
+        self.early = False
+        self.extension = (seq, decision.waypoints)
+        return Decision(decision.waypoints, 0, decision.covered, append=True,
+                        lookahead_m=LOOKAHEAD_M)
 
     def _next(self, x: float, y: float, newly: list[int]) -> Decision:
         if not self.route:
@@ -427,8 +465,10 @@ class AgentBrain:
         self.waited = 0
         self.route.pop(0)
         self.mode = Mode.MOVING
-        return self._follow(self.world.route_xy([self.state.cell, nxt], straighten=False), nxt,
+        move = self._follow(self.world.route_xy([self.state.cell, nxt], straighten=False), nxt,
                             newly)
+        move.lookahead_m = LOOKAHEAD_M
+        return move
 
     def _abandon_move(self) -> None:
         """The base gave the move up (e.g. a body in the way): avoid its cell a while."""

@@ -60,7 +60,7 @@ def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
     sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
     st = sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"]
     base = RobotBase(BaseParams())
-    covered, events = [], 0
+    covered, events, stops = [], 0, 0
     for tick in range(3000):
         command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
                                      st.collisions, st.nearest)
@@ -68,15 +68,22 @@ def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
             events += 1
             if kind == EventKind.DONE and brain.target >= 0:
                 assert np.hypot(*(world.anchor_xy(brain.target) - (st.x, st.y))) < 0.03
-            decision = brain.decide(kind, tick, st.x, st.y)
+            decision = brain.decide(kind, tick, st.x, st.y, events, base.route_id)
             covered += decision.covered
-            base.follow(events, decision.waypoints, tick, decision.wake_ticks, decision.append)
+            base.follow(events if len(decision.waypoints) else base.route_id,
+                        decision.waypoints, tick, decision.wake_ticks, decision.append,
+                        decision.lookahead_m)
             command, _ = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
                                       st.collisions, st.nearest)
+        moving = abs(st.v) > 0.2
         st = sim.step({"robot_1": command})["robot_1"]
+        stops += moving and abs(st.v) < 0.2
     assert len(covered) == len(set(covered)) >= 40
     assert events <= len(covered) + 5  # about one question per cell, not one per tick
     assert not sim.collisions
+    # Each next cell is appended as the robot nears the one it drives to: it brakes
+    # only where the path turns (48 stops for 73 cells here), not at every cell.
+    assert stops <= 0.75 * len(covered), (stops, len(covered))  # 71 for 70 before
 
 
 def test_a_lost_body_blocks_every_anchor_within_two_radii_of_it(world):

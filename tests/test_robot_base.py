@@ -69,6 +69,39 @@ def test_appending_extends_the_route_without_a_stop(room):
     assert min(passing) > 0.25  # drove through the first route's end at speed
 
 
+def test_near_end_comes_once_per_route_within_its_lookahead(room):
+    """A route that asks for it reports near_end once, lookahead_m before its end; an
+    extension asks again for the new end; a route that does not ask never reports it."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(1, np.array([[2.0, 1.0]]), tick=0, lookahead_m=0.15)
+    states = sim.snapshot()
+    near = []
+    for tick in range(400):
+        st = states["a"]
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind == EventKind.NEAR_END:
+            near.append(st.x)
+            if len(near) == 1:
+                base.follow(2, np.array([[3.0, 1.0]]), tick, append=True, lookahead_m=0.15)
+                command, _ = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                          st.collisions, st.nearest)
+        elif kind is not None:
+            assert kind == EventKind.DONE and base.route_id == 2  # the extension's id
+            break
+        states = sim.step({"a": command})
+    assert len(near) == 2
+    assert 2.0 - 0.15 <= near[0] < 2.0 - 0.15 + 0.02  # within one tick of travel
+    assert 3.0 - 0.15 <= near[1] < 3.0 - 0.15 + 0.02
+    assert np.hypot(states["a"].x - 3.0, states["a"].y - 1.0) <= 0.02
+    plain = RobotBase()
+    plain.follow(1, np.array([[4.0, 1.0]]), tick=0)
+    events, _ = drive(sim, {"a": plain}, 300)
+    assert [k for _, _, k in events] == [EventKind.DONE]
+
+
 def test_a_hold_wakes_the_agent_after_the_ticks_it_asked_for(room):
     sim = Simulator(room, {"a": SimRobot()}, SimConfig())
     sim.reset(0, {"a": (1.0, 1.0, 0.0)})

@@ -13,7 +13,10 @@ safety, and reports what happened:
   ``stuck_ticks``; the route is dropped;
 * ``BUMPED``: the robot touched something while following a route; the route is dropped;
 * ``WAKE``: the base has no route and the hold the agent asked for (``wake_ticks``) is
-  over, or it has just started.
+  over, or it has just started;
+* ``NEAR_END``: the robot is within the route's ``lookahead_m`` of its last waypoint
+  (once per route or extension; only for routes that ask for it): the agent may
+  extend the route before the robot brakes for its end, so that it drives on through.
 
 While a body is ahead the base does not drive on (it may finish a turn in place), so
 a robot never pushes into a peer or a person whatever its planner says.  Simulated
@@ -43,6 +46,7 @@ class EventKind(StrEnum):
     BUMPED = "bumped"
     WAKE = "wake"
     NEWS = "news"  # the coordinator changed this robot's work (lockstep runs only)
+    NEAR_END = "near_end"  # within the route's lookahead of its end: extend it now
 
 
 @dataclass(frozen=True)
@@ -75,21 +79,25 @@ class RobotBase:
     no_progress: int = 0
     last_distance: float = math.inf
     last_index: int = 0
+    lookahead_m: float = 0.0  # report NEAR_END this close to the route's end [m]; 0: never
 
     def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
-               append: bool = False) -> None:
+               append: bool = False, lookahead_m: float = 0.0) -> None:
         """Take a route (N, 2) [m]; with no waypoints, stand still and ask again after
         ``wake_ticks`` (0: only when something happens).  ``append`` extends the route
-        being followed instead of replacing it."""
+        being followed instead of replacing it.  ``lookahead_m`` > 0: report NEAR_END
+        once the robot is that close to the (new) last waypoint [m]."""
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         if append:
             # Go on (with more waypoints, if any).  With no route left the base has
             # reported why, or will: the agent hears of it then.
-            if self.follower is not None and not self.follower.done:
+            if self.follower is not None and not self.follower.done and len(points):
                 self.route_id = route_id
                 self.follower.extend(points)
+                self.lookahead_m = lookahead_m
             return
         self.route_id = route_id
+        self.lookahead_m = lookahead_m
         self.no_progress = 0
         self.last_distance = math.inf
         self.last_index = 0
@@ -158,4 +166,8 @@ class RobotBase:
             self.no_progress += 1
         if self.no_progress > self.params.stuck_ticks:
             return self._drop(EventKind.STUCK)
+        if self.lookahead_m > 0 and index == len(self.follower.waypoints) - 1 and \
+                dist < self.lookahead_m:
+            self.lookahead_m = 0.0  # once per route or extension
+            return command, EventKind.NEAR_END
         return command, None

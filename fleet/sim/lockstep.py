@@ -150,7 +150,7 @@ class FleetStepper:
         self.seen[r] = max(self.seen[r], route.seq)
         base = self.bases[r]
         base.follow(route.route_id, np.array(route.waypoints, dtype=float), self.tick,
-                    route.wake_ticks, route.append)
+                    route.wake_ticks, route.append, route.lookahead_m)
         if now:
             st = self.states[r]
             self.commands[r], kind = base.control(self.tick, st.x, st.y, st.theta, st.v,
