@@ -90,14 +90,27 @@ def plan(
     with err.status(f"planning {map_path.name} ..."):
         result = guarded(lambda: plan_map(map_path, robot, start_value, rule, params,
                                           completion))
-    guarded(lambda: write_plan_record(out_dir, map_path, result, params))
+    record = guarded(lambda: write_plan_record(out_dir, map_path, result, params))
     table = Table(title=escape(f"{map_path.name}: {rule} from {start}"))
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, value in result.metrics.items():
         table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
     out.print(table)
+    out.print(truth_line(record), soft_wrap=True)
     out.print(escape(f"run record: {out_dir}"))
+
+
+def truth_line(metrics: dict) -> str:
+    """The run's figures against the continuous truth (``fleet.core.fine_coverage``)."""
+    if "floor_m2" not in metrics:
+        return ""
+    return (f"on a 1 cm grid: floor {metrics['floor_m2']:.1f} m², coverage "
+            f"{metrics['fine_coverage_pct']:.2f} %\n"
+            f"lower bound T* {metrics['lower_bound_s']:.0f} s, makespan / T* "
+            f"{metrics['makespan_over_lower_bound']:.2f}, redundancy "
+            f"{metrics['fine_redundancy']:.2f}, rotation "
+            f"{metrics['rotation_rad_per_m2']:.2f} rad/m²")
 
 
 @app.command("bench-plan")
@@ -490,6 +503,7 @@ def up(
                           f"{m.get('path_length_m', 0):.1f}", str(m.get("turns", 0)),
                           f"{m.get('overlap_pct', 0):.1f}", f"{m.get('makespan_s', 0):.1f}")
         out.print(table)
+        out.print(truth_line(metrics), soft_wrap=True)
     out.print(escape(f"run record: {out_dir}"))
     if viewer_proc is not None:
         from fleet.view.viewer_app import stop_viewer

@@ -142,3 +142,39 @@ def check_partition(mask: np.ndarray, lattice_labels: np.ndarray, k: int,
         assert pieces == 1, f"region {r} has {pieces} pieces"
         if starts is not None:
             assert lattice_labels[tuple(starts[r])] == r, f"robot {r} is not in its region"
+
+
+def continuous_coverage(occ: OccupancyMap, trajectories: list[np.ndarray], radius_m: float,
+                        width_m: float) -> tuple[float, float]:
+    """(reachable floor [m^2], coverage [%]) in exact plane geometry (shapely), no grid.
+
+    Obstacles are the non-free pixel squares and the outside of the image; the centres
+    a robot may take are the points at least r from them, connected to the first
+    point of a trajectory; the floor is the r-neighbourhood of those centres, the swept
+    floor the w/2-neighbourhood of the trajectory polylines.  Frame: x = col, y = row
+    [map px]."""
+    from shapely.geometry import LineString, Point, box
+    from shapely.ops import unary_union
+
+    h, w = occ.shape
+    blocked = ~occ.free
+    squares = []
+    for i in range(h):  # one rectangle per run of blocked pixels in a row
+        row = np.concatenate([[False], blocked[i], [False]])
+        edges = np.flatnonzero(row[1:] != row[:-1])
+        squares += [box(a, i, b, i + 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    outside = box(-10, -10, w + 10, h + 10).difference(box(0, 0, w, h))
+    obstacles = unary_union([*squares, outside])
+    r_px, cover_px = radius_m / occ.resolution_m, width_m / 2 / occ.resolution_m
+    centres = box(0, 0, w, h).difference(obstacles.buffer(r_px, quad_segs=32))
+    parts = list(getattr(centres, "geoms", [centres]))
+    lines, reached = [], []
+    for traj in trajectories:
+        rows, cols = to_pixel(occ, traj[:, 1], traj[:, 2])
+        start = Point(cols[0], rows[0])
+        reached += [p for p in parts if p.distance(start) < 1e-3 and p not in reached]
+        lines.append(LineString(np.column_stack([cols, rows])) if len(traj) > 1 else start)
+    floor = unary_union(reached).buffer(r_px, quad_segs=32)
+    swept = unary_union([g.buffer(cover_px, quad_segs=32) for g in lines])
+    px_m2 = occ.resolution_m ** 2
+    return floor.area * px_m2, 100.0 * floor.intersection(swept).area / floor.area

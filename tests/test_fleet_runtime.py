@@ -21,7 +21,14 @@ import msgspec
 import numpy as np
 import pytest
 import zenoh
-from checkers import colliding_points, disk_union, reachable_floor, read_csv, to_pixel
+from checkers import (
+    colliding_points,
+    continuous_coverage,
+    disk_union,
+    reachable_floor,
+    read_csv,
+    to_pixel,
+)
 from conftest import BUNDLED_MAP, SMALL_MAP
 from fuzz_messages import bad_messages
 from recordings import last_scalar, recording_contents
@@ -105,6 +112,15 @@ def test_fleet_up_covers_the_floor_and_leaves_no_process(tmp_path):
     assert record["completed"] is True
     assert result["coverage"] >= 95.0
     assert abs(result["coverage"] - record["metrics"]["coverage_pct"]) <= 1.0
+    m = record["metrics"]  # the figures against the continuous truth
+    area, exact = continuous_coverage(load_map(record["map"]),
+                                      list(read_csv(out / "trajectories.csv").values()),
+                                      0.15, 0.3)
+    assert abs(m["fine_coverage_pct"] - exact) <= 0.3 and m["floor_m2"] == pytest.approx(
+        area, rel=3e-3)
+    assert m["lower_bound_s"] == pytest.approx(m["floor_m2"] / (3 * 0.3 * 0.3))
+    assert m["makespan_over_lower_bound"] == pytest.approx(m["makespan_s"] / m["lower_bound_s"])
+    assert "makespan / T*" in proc.stdout
     assert no_process_left(str(out / "scenario.json"))
     robots = sorted(record["robots"])
     contents = check_recording(live, robots, record["metrics"]["coverage_pct"], 1e-9)

@@ -42,6 +42,12 @@ def test_plan_writes_a_complete_run_record(house_run):
     assert metrics["planning_s"] > 0.0
     assert (out / "coverage.png").stat().st_size > 1000
     assert "coverage_pct" in proc.stdout
+    for key in ("floor_m2", "fine_coverage_pct", "lower_bound_s", "makespan_over_lower_bound",
+                "fine_redundancy", "rotation_rad_per_m2"):  # against the continuous truth
+        assert metrics[key] > 0.0, key
+    assert metrics["lower_bound_s"] == pytest.approx(metrics["floor_m2"] / (0.3 * 0.3))
+    assert metrics["fine_coverage_pct"] < metrics["coverage_pct"]  # pixel centres flatter
+    assert "makespan / T*" in proc.stdout
 
 
 @pytest.mark.parametrize("strict", [False, True])

@@ -8,8 +8,9 @@ import msgspec
 import numpy as np
 
 from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fine_coverage import floor_figures
 from fleet.core.fleet_scenario import FleetScenario
-from fleet.core.fleet_world import FleetWorld
+from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
 from fleet.core.metrics import overlap_pct, path_length, swept_mask, turns_and_rotation
 from fleet.core.render import coverage_picture, save_picture
@@ -45,16 +46,22 @@ def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],
             "makespan_s": float(traj[-1, 0]),
         }
     covered_m2 = float(union.sum()) * occ.resolution_m**2
+    rotation = float(sum(m.get("rotation_rad", 0.0) for m in robots.values()))
+    robot = world.floor.robot  # planned with PLANNING_CLEARANCE_M; v_max as simulated
+    truth = floor_figures(occ, robot.radius_m - PLANNING_CLEARANCE_M, width, robot.max_speed_mps,
+                          list(trajectories.values()), len(trajectories), makespan_s,
+                          total_length, rotation)
     return {
         "coverage_pct": 100.0 * float(union.sum()) / max(int(world.measured_floor.sum()), 1),
         "cell_coverage_pct": 100.0 * float(book.covered.mean()),
         "path_length_m": total_length,
         "turns": int(sum(m.get("turns", 0) for m in robots.values())),
-        "rotation_rad": float(sum(m.get("rotation_rad", 0.0) for m in robots.values())),
+        "rotation_rad": rotation,
         "overlap_pct": float(np.mean([m.get("overlap_pct", 0.0) for m in robots.values()])),
         "redundancy": total_length * width / covered_m2 - 1.0 if covered_m2 > 0 else 0.0,
         "makespan_s": makespan_s,
         "planning_s": 0.0,
+        **truth,
         "robots": robots,
     }
 

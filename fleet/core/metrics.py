@@ -19,6 +19,10 @@ All of them can be recomputed from the map and a trajectory alone:
 * ``makespan_s``: time until the floor is covered [s] (for offline plans, the timed
   trajectory at the robot's nominal speed and turn rate).
 * ``planning_s``: wall time spent planning [s].
+
+The same figures against the continuous truth (floor, coverage, T*, makespan / T*,
+redundancy, rotation per m^2), on a grid of about 1 cm, are in
+``fleet.core.fine_coverage``.
 """
 
 from __future__ import annotations

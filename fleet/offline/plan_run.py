@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from fleet.core.choices import Rule
+from fleet.core.fine_coverage import floor_figures
 from fleet.core.floor import Floor, prepare_floor
 from fleet.core.footprint import RobotSpec, coverage_radius_px
 from fleet.core.maps import load_map
@@ -79,13 +80,17 @@ def plan_on_floor(fl: Floor, rule: Rule, params: BinnParams | None = None,
 
 
 def write_plan_record(out: Path, map_path: Path, result: PlanResult,
-                      params: BinnParams) -> None:
-    """Write run.json, trajectories.csv and coverage.png of an offline plan."""
+                      params: BinnParams) -> dict:
+    """Write run.json, trajectories.csv and coverage.png of an offline plan; returns the
+    record's metrics."""
     out.mkdir(parents=True, exist_ok=True)
     fl, plan = result.floor, result.plan
     start = result.trajectory[0]
     robot_metrics = dict(result.metrics)
-    fleet_metrics = {**robot_metrics, "robots": {ROBOT_ID: robot_metrics}}
+    truth = floor_figures(fl.occ, fl.robot.radius_m, fl.robot.width_m, fl.robot.max_speed_mps,
+                          [result.trajectory], 1, robot_metrics["makespan_s"],
+                          robot_metrics["path_length_m"], robot_metrics["rotation_rad"])
+    fleet_metrics = {**robot_metrics, **truth, "robots": {ROBOT_ID: robot_metrics}}
     write_run_json(
         out / "run.json",
         map_path=str(map_path),
@@ -112,6 +117,7 @@ def write_plan_record(out: Path, map_path: Path, result: PlanResult,
     swept = swept_mask(fl.occ.shape, path_px,
                        coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m))
     save_picture(coverage_picture(fl.occ, fl.floor, swept, [path_px]), out / "coverage.png")
+    return fleet_metrics
 
 
 def find_maps(directory: Path) -> list[Path]:

@@ -1,0 +1,122 @@
+"""Coverage against the continuous truth, on a grid finer than the map (about 1 cm).
+
+Map pixel centres flatter cluttered maps (a thin strip along a wall holds few centres),
+so the figures every run reports are measured on sub-pixels:
+
+* the reachable floor is the union of every collision-free footprint disk (radius r)
+  whose centre is connected to a robot's start; obstacles are the map's non-free pixel
+  squares, and outside the image is blocked;
+* the swept floor is the union of the disks of radius w/2 along the trajectories
+  (the polyline through the recorded points, swept exactly);
+* both are evaluated on the centres of sub-pixels ``scale`` times finer than the map
+  (``scale`` = ceil(resolution / FINE_PX_M)), within the free area's bounding box.
+
+From them come the fleet's lower bound T* = A / (k w v_max) (A the reachable floor
+[m^2], k robots, w the coverage width, v_max the drive limit): no fleet can cover the
+floor faster.  Centre clearances come from a Euclidean
+distance transform between sub-pixel centres, less half a sub-pixel (exact towards
+a wall along the grid, a few millimetres generous at corners).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from fleet.core.maps import OccupancyMap
+from fleet.core.metrics import sweep_into
+
+FINE_PX_M = 0.01  # the evaluation grid's pixel, at most [m]
+
+
+@dataclass(frozen=True)
+class FineCoverage:
+    """Reachable and swept floor on the fine grid.
+
+    Attributes:
+        floor_m2: the footprint-reachable floor A [m^2].
+        covered_m2: the part of it the trajectories swept [m^2].
+        scale: sub-pixels per map pixel along an axis.
+    """
+
+    floor_m2: float
+    covered_m2: float
+    scale: int
+
+    @property
+    def coverage_pct(self) -> float:
+        return 100.0 * self.covered_m2 / self.floor_m2 if self.floor_m2 > 0 else 0.0
+
+
+def lower_bound_s(floor_m2: float, robots: int, width_m: float, max_speed_mps: float) -> float:
+    """T* = A / (k w v_max) [s]: the time no fleet of ``robots`` can beat."""
+    return floor_m2 / (robots * width_m * max_speed_mps)
+
+
+def fine_scale(resolution_m: float) -> int:
+    return max(1, math.ceil(resolution_m / FINE_PX_M - 1e-9))
+
+
+def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
+                  trajectories: list[np.ndarray]) -> FineCoverage:
+    """The reachable floor of a robot of ``radius_m`` connected to the first point of
+    any trajectory, and what disks of diameter ``width_m`` along the trajectories
+    ((t, x, y, ...) rows [s, m]) swept of it."""
+    s = fine_scale(occ.resolution_m)
+    px_m = occ.resolution_m / s
+    trajectories = [np.asarray(t, dtype=float) for t in trajectories if len(t)]
+    rows, cols = np.nonzero(occ.free)
+    if not len(rows) or not trajectories:
+        return FineCoverage(0.0, 0.0, s)
+    top, left = int(rows.min()), int(cols.min())
+    free = occ.free[top:int(rows.max()) + 1, left:int(cols.max()) + 1]
+    # One blocked sub-pixel around the box: outside it the map is non-free or not there.
+    fine = np.pad(np.repeat(np.repeat(free, s, axis=0), s, axis=1), 1)
+
+    def to_fine(traj: np.ndarray) -> np.ndarray:
+        r, c = occ.world_to_pixel(traj[:, 1], traj[:, 2])
+        return np.column_stack([(r - top) * s + 1, (c - left) * s + 1])
+
+    clearance = ndimage.distance_transform_edt(fine) - 0.5  # [sub-px] to a blocked square
+    feasible = clearance * px_m >= radius_m - 1e-9
+    del clearance
+    labels, _ = ndimage.label(feasible, structure=np.ones((3, 3), dtype=bool))
+    starts = set()
+    for traj in trajectories:
+        r0, c0 = (int(v) for v in np.floor(to_fine(traj[:1])[0]))
+        window = labels[max(r0 - 2, 0):r0 + 3, max(c0 - 2, 0):c0 + 3]  # a start may touch
+        starts.update(int(v) for v in np.unique(window[window > 0]))
+    reach = np.isin(labels, sorted(starts))
+    del labels
+    # Feasible centres are samples 1 sub-pixel apart, so the nearest one to an edge of
+    # the true centre set lies half a sub-pixel inside it on average: reach that much
+    # farther, and the floor's edge is where it should be on average.
+    floor = ndimage.distance_transform_edt(~reach) <= radius_m / px_m + 0.5
+    floor &= fine
+    swept = np.zeros(fine.shape, dtype=bool)
+    for traj in trajectories:
+        sweep_into(swept, to_fine(traj), width_m / 2 / px_m)
+    area = px_m * px_m
+    return FineCoverage(float(floor.sum()) * area, float((floor & swept).sum()) * area, s)
+
+
+def floor_figures(occ: OccupancyMap, radius_m: float, width_m: float, max_speed_mps: float,
+                  trajectories: list[np.ndarray], robots: int, makespan_s: float,
+                  path_length_m: float, rotation_rad: float) -> dict[str, float]:
+    """The run record's figures against the continuous truth: floor A [m^2], coverage
+    [%], T* [s], makespan / T*, redundancy (path x w / covered area - 1) and rotation
+    per covered m^2 [rad/m^2]."""
+    fc = fine_coverage(occ, radius_m, width_m, trajectories)
+    t_star = lower_bound_s(fc.floor_m2, max(robots, 1), width_m, max_speed_mps)
+    covered = fc.covered_m2
+    return {
+        "floor_m2": fc.floor_m2,
+        "fine_coverage_pct": fc.coverage_pct,
+        "lower_bound_s": t_star,
+        "makespan_over_lower_bound": makespan_s / t_star if t_star > 0 else 0.0,
+        "fine_redundancy": path_length_m * width_m / covered - 1.0 if covered > 0 else 0.0,
+        "rotation_rad_per_m2": rotation_rad / covered if covered > 0 else 0.0,
+    }
