@@ -98,15 +98,17 @@ class AgentKilledAt(BrainsInProcess):
         return []
 
 
-def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0) -> tuple[str, FleetResult]:
-    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0, victim: str = "robot_2",
+                          k: int = 3) -> tuple[str, FleetResult]:
+    """A fleet of ``k`` in one process whose ``victim``'s agent is killed at ``at_s``."""
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, k))}
     robots = sorted(starts)
     sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
     policy = CoordinatorPolicy(world, robots, starts, max_sim_s=5000)
     brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
     for r, brain in brains.items():
         brain.assign(policy.book.cells_of(r), policy.book.revision)
-    agents = AgentKilledAt(brains, policy, sim, "robot_2", at_s, lag_s)
+    agents = AgentKilledAt(brains, policy, sim, victim, at_s, lag_s)
     end = run_lockstep(FleetStepper(sim, starts), agents, PolicyInProcess(policy, brains),
                        lockstep=True, stopped=lambda: False)
     trajectories = {r: np.array(v, dtype=float).reshape(-1, 4) for r, v in policy.rows.items()}
