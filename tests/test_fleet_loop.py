@@ -117,16 +117,19 @@ def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0, victim: s
                             policy.log)
 
 
-@pytest.mark.parametrize("at_s", [30.0, 65.0, 72.5, 120.0, 180.0])
-def test_an_agent_killed_at_any_moment_leaves_no_floor_behind(small_world, at_s):
-    """The in-process twin of the runtime's kill test, at fixed moments.  At 65 s the
-    survivors once drove their visit routes into the lost body and gave up on half the
-    completion points (94.4 %); at 72.5 s the robot with priority and an idle one boxed
-    in by the body and a wall waited for each other for good ("stalled", 90 %)."""
+@pytest.mark.parametrize(("victim", "at_s"), [("robot_2", 62.5), ("robot_2", 70.0),
+                                              ("robot_2", 150.0), ("robot_1", 130.0),
+                                              ("robot_1", 195.0), ("robot_3", 35.0)])
+def test_an_agent_killed_at_any_moment_leaves_no_floor_behind(small_world, victim, at_s):
+    """The in-process twin of the runtime's kill test, at moments where the survivors
+    once failed (every one of these below 96 %, robot_2 at 70 s "stalled" at 90 %):
+    they drove their visit routes into the lost body and gave up the points one by one,
+    and a robot with priority and one boxed in by the body waited on each other for
+    good.  benchmarks/bench_loss.py --agent sweeps 216 moments."""
     occ, world = small_world
-    end, result = run_with_agent_killed(occ, world, at_s)
+    end, result = run_with_agent_killed(occ, world, at_s, victim=victim)
     assert end == "complete"
-    assert any("robot_2 lost" in e for e in result.events)
+    assert any(f"{victim} lost" in e for e in result.events)
     assert recomputed_coverage(occ, result) >= 96.0
     assert_never_touching(occ, result)
 

@@ -89,14 +89,17 @@ class FleetWorld:
     def lattice_with_bodies(self, bodies: list[tuple[float, float]]
                             ) -> tuple[np.ndarray, np.ndarray]:
         """(blocked_padded, reachable) of the planning lattice with each standing body at
-        (x, y) [m] an obstacle: lattice pixels within its radius and BODY_GUARD_M are
-        blocked, so a route checked against them keeps a robot's centre as far from the
-        body as ``under_body`` says, and its base does not stop for the body; reachable
-        centres are the ones at least that far."""
+        (x, y) [m] an obstacle: lattice pixels within its radius and half BODY_GUARD_M
+        are blocked, so a route checked against them keeps a robot's centre two radii
+        and about BODY_GUARD_M / 2 from the body; reachable centres are the ones at
+        least that far.  Half, not all of it: a robot the base stopped short of the
+        body stands two radii and BODY_GUARD_M from it, and must be outside the zone
+        to plan its way out (turtlebot3_world, robot_1's agent killed at 192.5 s: the
+        robot beside it gave up every point it had, 94.3 %)."""
         fl = self.floor
         blocked, reachable = fl.blocked_padded.copy(), fl.reachable.copy()
         h, w = reachable.shape
-        body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + BODY_GUARD_M) / \
+        body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + BODY_GUARD_M / 2) / \
             fl.lattice.resolution_m
         keep_px = body_px + fl.clear_radius_px
         span = int(np.ceil(keep_px)) + 2
