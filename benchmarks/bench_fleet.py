@@ -10,7 +10,8 @@ floor coverage, makespan [sim s], makespan over the 1-robot makespan, wall time 
 sim/wall, the speed while the fleet ran (the simulator's own figure, from its first tick
 to the end, without start-up and record writing), and what benchmarks/check_run.py
 recomputes from the record and the map alone: floor coverage, trajectory points
-overlapping walls, closest robot centres [m].
+overlapping walls, closest robot centres [m]; then the record's coverage on the 1 cm
+grid and makespan / T* (fleet/core/fine_coverage.py; '-' for records without them).
 Progress goes to stderr.
 """
 
@@ -46,6 +47,11 @@ def run_speed(out: Path) -> float:
     return float(found[-1]) if found else float("nan")
 
 
+def _figure(metrics: dict, key: str) -> str:
+    """A figure of the record against the continuous truth ('-' in older records)."""
+    return f"{metrics[key]:.2f}" if key in metrics else "-"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("maps", nargs="+", type=Path)
@@ -54,8 +60,8 @@ def main() -> None:
     counts = [int(k) for k in args.robots.split(",")]
     print("| map | robots | exit | completed | floor coverage % | makespan s | vs 1 robot "
           "| wall s | sim / wall | while running | recomputed coverage % | wall overlaps "
-          "| closest centres m |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| closest centres m | 1 cm coverage % | makespan / T* |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for map_path in args.maps:
             base = None
@@ -75,7 +81,9 @@ def main() -> None:
                       f"{wall:.0f} | {makespan / wall:.1f} | {run_speed(run):.1f} | "
                       f"{check.get('coverage_pct', float('nan')):.1f} | "
                       f"{check.get('wall_overlaps', '-')} | "
-                      f"{'-' if k == 1 else f'{gap:.4f}'} |", flush=True)
+                      f"{'-' if k == 1 else f'{gap:.4f}'} | "
+                      f"{_figure(m, 'fine_coverage_pct')} | "
+                      f"{_figure(m, 'makespan_over_lower_bound')} |", flush=True)
                 print(f"  done in {wall:.0f} s", file=sys.stderr, flush=True)
 
 
