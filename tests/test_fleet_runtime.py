@@ -34,7 +34,7 @@ from fuzz_messages import bad_messages
 from recordings import last_scalar, recording_contents
 
 from fleet import bus, cli
-from fleet.core.fleet_scenario import FleetScenario, RobotStart
+from fleet.core.fleet_scenario import FleetScenario, RobotStart, SimSettings
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -190,6 +190,30 @@ def test_killed_agent_hands_its_cells_to_the_others(tmp_path):
         result = check_record(out)
         assert result["record"]["completed"] is True
         assert result["record"]["params"]["lost"] == ["robot_2"]
+        assert result["coverage"] >= 95.0
+    finally:
+        stop_all(procs)
+    assert no_process_left(str(out / "scenario.json"))
+
+
+def test_an_agent_that_never_joins_counts_as_lost(tmp_path):
+    """robot_3's agent is killed the moment it starts, long before it could join: after
+    the scenario's join deadline its robot counts as lost (its body an obstacle where
+    it stands), and the other two cover the floor."""
+    out = tmp_path / "run"
+    scenario = msgspec.structs.replace(scenario_for(out),
+                                       sim=SimSettings(join_timeout_s=5.0))
+    procs, _ = launch(scenario, out)
+    try:
+        os.killpg(procs["robot_3"].pid, signal.SIGKILL)
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        assert "agents robot_3 did not join in 5 s" in (out / "sim.log").read_text()
+        assert "robot_3 lost" in (out / "coordinator.log").read_text()
+        result = check_record(out)
+        assert result["record"]["completed"] is True
+        assert result["record"]["params"]["lost"] == ["robot_3"]
+        assert result["record"]["params"]["sim"]["join_timeout_s"] == 5.0
         assert result["coverage"] >= 95.0
     finally:
         stop_all(procs)

@@ -99,9 +99,12 @@ class FaultSettings(Settings):
 
 
 class SimSettings(Settings):
-    """The simulator's world beyond the map: step, sensors, noise, obstacles, faults."""
+    """The simulator's world beyond the map: step, sensors, noise, obstacles, faults;
+    and how long [wall s] it waits for the agents to join before their robots count as
+    lost (``join_timeout_s``)."""
 
     dt_s: Annotated[float, msgspec.Meta(ge=0.001, le=1.0)] = 0.05
+    join_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 60.0
     lidar: LidarSettings | None = None
     odometry_noise: OdometryNoise = OdometryNoise()
     obstacles: Annotated[list[ObstacleSettings], msgspec.Meta(max_length=1000)] = []

@@ -29,7 +29,6 @@ log = logging.getLogger("fleet")
 # timeout under load (a lazy numba compile on a busy machine) would break lockstep.
 REPLY_TIMEOUT_S = 30.0
 ACK_TIMEOUT_S = 60.0  # completion points on a big map take a while; beyond this, go on
-JOIN_TIMEOUT_S = 60.0  # agents that have not joined by then count as lost
 
 
 class AgentsOnBus:
@@ -179,10 +178,11 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (2)
             log.error("no coordinator on %s after 60 s", connect)
             return 2
-        missing = agents.wait_joined(JOIN_TIMEOUT_S)
+        join_timeout_s = scenario.sim.join_timeout_s  # then the missing count as lost
+        missing = agents.wait_joined(join_timeout_s)
         if missing:
             log.warning("agents %s did not join in %.0f s: their robots are lost",
-                        ", ".join(sorted(missing)), JOIN_TIMEOUT_S)
+                        ", ".join(sorted(missing)), join_timeout_s)
         clock = SimClock(scenario.speed)
         started = time.monotonic()
 
