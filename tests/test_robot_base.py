@@ -143,3 +143,19 @@ def test_a_bump_drops_the_route(room):
     assert len(sim.collisions) == 1
     r, c = to_pixel(room, np.array([states["a"].x]), np.array([states["a"].y]))
     assert not colliding_points(room, r, c, 0.15 / room.resolution_m - 1e-3).any()
+
+
+def test_a_body_beside_does_not_hide_one_ahead(room):
+    """A person stands beside the robot's lane, nearer than the one standing in it: the
+    proximity reading is the body ahead, and the robot stops short of it untouched."""
+    beside = MovingObstacle(0.2, ((1.6, 1.4),))  # 0.05 m clear of the lane's edge
+    ahead = MovingObstacle(0.2, ((2.0, 1.0),))
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=(beside, ahead)))
+    sim.reset(0, {"a": (0.6, 1.0, 0.0)})
+    base = RobotBase(BaseParams(stuck_ticks=40))
+    base.follow(1, np.array([[3.5, 1.0]]), tick=0)
+    events, states = drive(sim, {"a": base}, 300)
+    assert [k for _, _, k in events] == [EventKind.BLOCKED]
+    assert not sim.collisions
+    gap = 2.0 - states["a"].x - 0.2 - 0.15
+    assert 0.0 < gap < 0.06 + 0.05

@@ -35,6 +35,7 @@ import numpy as np
 from fleet.core.controller import ControllerParams, WaypointFollower
 
 GUARD_M = 0.06  # free space kept in front of a robot towards another body [m]
+AHEAD_RAD = math.pi / 3  # a body within this bearing of the heading is ahead [rad]
 
 
 class EventKind(StrEnum):
@@ -123,7 +124,7 @@ class RobotBase:
         braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * p.controller.dt_s
         dx, dy = near
         return bool(math.hypot(dx, dy) < p.radius_m + p.guard_m + braking
-                    and math.cos(math.atan2(dy, dx) - theta) > 0.5)
+                    and math.cos(math.atan2(dy, dx) - theta) > math.cos(AHEAD_RAD))
 
     def _drop(self, kind: EventKind) -> tuple[tuple[float, float], EventKind]:
         self.cancel()

@@ -13,8 +13,11 @@ Each step (fixed dt, default 50 ms) does, in this order:
    robot stops there with zero velocity and a collision event is logged.  Bodies
    therefore never overlap and nothing passes through anything;
 4. odometry (optionally noisy), a proximity reading (the offset from the robot's centre
-   to the nearest point of the nearest other body, within NEAR_RANGE_M, as a range
-   sensor sees it) and lidar scans (``fleet.sim.lidar``) are taken.
+   to the nearest point of the nearest other body ahead, within +-60 degrees of the
+   heading and NEAR_RANGE_M, or else of the nearest body around, as a range sensor
+   sees it) and lidar scans (``fleet.sim.lidar``) are taken.  Ahead first: a body
+   beside the robot must not hide one it is driving into (two people crossing the
+   bundled map walked into a robot 26 times when the reading was the nearest alone).
 
 All randomness comes from the generator made in ``reset(seed)``: the same seed, starts
 and commands give the same states at every step.
@@ -33,6 +36,7 @@ from fleet.core.footprint import blocked_with_border
 from fleet.core.geometry import segment_is_clear
 from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
 from fleet.core.maps import OccupancyMap
+from fleet.core.robot_base import AHEAD_RAD
 from fleet.sim.lidar import LidarSpec, scan
 
 CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
@@ -363,15 +367,23 @@ class Simulator:
                                for i, c, r in self.obstacle_positions()]
 
     def _sense(self) -> None:
+        ahead_cos = math.cos(AHEAD_RAD)
         for rid, st in self.states.items():
             best, offset = NEAR_RANGE_M, None
+            best_ahead, ahead = NEAR_RANGE_M, None
+            hx, hy = math.cos(st.theta), math.sin(st.theta)
             for _, cx, cy, r_other in self._bodies_except(rid):
                 dx, dy = cx - st.x, cy - st.y
                 d = math.hypot(dx, dy)
-                if d - r_other < best:
-                    scale = max(d - r_other, 0.0) / max(d, 1e-12)
-                    best, offset = d - r_other, (dx * scale, dy * scale)
-            st.nearest = offset
+                gap = d - r_other
+                if gap >= best and gap >= best_ahead:
+                    continue
+                scale = max(gap, 0.0) / max(d, 1e-12)
+                if gap < best:
+                    best, offset = gap, (dx * scale, dy * scale)
+                if gap < best_ahead and (dx * hx + dy * hy) > ahead_cos * max(d, 1e-12):
+                    best_ahead, ahead = gap, (dx * scale, dy * scale)
+            st.nearest = ahead if ahead is not None else offset
         spec = self.config.lidar
         if spec is None:
             return
