@@ -122,7 +122,7 @@ class AgentBrain:
         self.pending_resume: tuple[int, int] | None = None
         self.mode = Mode.STARTING
         self.early = False  # the robot has arrived, for planning, at the route it drives out
-        self.extension: tuple[int, np.ndarray] | None = None  # (seq, waypoints) appended
+        self.extension_seq: int | None = None  # the event whose answer appended a move
 
     # -- inputs from the bus ---------------------------------------------------------
     def assign(self, cells: list[int], revision: int) -> None:
@@ -373,7 +373,7 @@ class AgentBrain:
         newly: list[int] = []
         if event == EventKind.NEAR_END:
             return self._near_end(x, y, seq)
-        extension, self.extension = self.extension, None
+        extension_seq, self.extension_seq = self.extension_seq, None
         if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
             self.early = False
             self._abandon_move()
@@ -381,7 +381,7 @@ class AgentBrain:
                 self.resume = None
         elif event == EventKind.DONE and self.driving:
             self.driving = False
-            if extension is not None and route_id != extension[0]:
+            if extension_seq is not None and route_id != extension_seq:
                 # The extension came after the robot had stopped (a paced run): it stands
                 # at the cell it arrived at early; plan on from there.
                 self.target, self.route = -1, []
@@ -420,7 +420,7 @@ class AgentBrain:
             self.driving = True  # the base drives on to the old end and reports done
             return Decision(go_on.waypoints, 0, decision.covered, append=True)
         self.early = False
-        self.extension = (seq, decision.waypoints)
+        self.extension_seq = seq
         return Decision(decision.waypoints, 0, decision.covered, append=True,
                         lookahead_m=LOOKAHEAD_M)
 

@@ -115,20 +115,28 @@ def test_a_hold_wakes_the_agent_after_the_ticks_it_asked_for(room):
     assert drive(sim, {"a": base}, 30)[0] == []  # 0: only news wakes it
 
 
+def gap_when_blocked(room, people: tuple[MovingObstacle, ...], start_x: float,
+                     goal_x: float, body_x: float) -> float:
+    """Drive along y = 1 m from ``start_x`` to ``goal_x`` among ``people`` (0.2 m);
+    assert the base stops untouched, drops the route and says blocked; the gap [m]
+    left between the robot and the body at ``body_x``."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=people))
+    sim.reset(0, {"a": (start_x, 1.0, 0.0)})
+    base = RobotBase(BaseParams(stuck_ticks=40))
+    base.follow(1, np.array([[goal_x, 1.0]]), tick=0)
+    events, states = drive(sim, {"a": base}, 300)
+    assert [k for _, _, k in events] == [EventKind.BLOCKED]
+    assert not sim.collisions
+    assert base.follower is None
+    return body_x - states["a"].x - 0.2 - 0.15
+
+
 def test_a_body_ahead_stops_the_robot_and_blocks_the_route(room):
     """A person steps into the robot's way: the base stops short of it, never touching
     it, and after stuck_ticks drops the route and says blocked."""
     person = MovingObstacle(0.2, ((2.5, 1.0),), appear_s=1.0)
-    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=(person,)))
-    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
-    base = RobotBase(BaseParams(stuck_ticks=40))
-    base.follow(1, np.array([[4.5, 1.0]]), tick=0)
-    events, states = drive(sim, {"a": base}, 300)
-    assert [k for _, _, k in events] == [EventKind.BLOCKED]
-    assert not sim.collisions
-    gap = 2.5 - states["a"].x - 0.2 - 0.15
+    gap = gap_when_blocked(room, (person,), 1.0, 4.5, 2.5)
     assert 0.0 < gap < 0.15 + 0.06 + 0.05  # stopped within two radii and the guard of it
-    assert base.follower is None
 
 
 def test_a_bump_drops_the_route(room):
@@ -150,12 +158,5 @@ def test_a_body_beside_does_not_hide_one_ahead(room):
     proximity reading is the body ahead, and the robot stops short of it untouched."""
     beside = MovingObstacle(0.2, ((1.6, 1.4),))  # 0.05 m clear of the lane's edge
     ahead = MovingObstacle(0.2, ((2.0, 1.0),))
-    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=(beside, ahead)))
-    sim.reset(0, {"a": (0.6, 1.0, 0.0)})
-    base = RobotBase(BaseParams(stuck_ticks=40))
-    base.follow(1, np.array([[3.5, 1.0]]), tick=0)
-    events, states = drive(sim, {"a": base}, 300)
-    assert [k for _, _, k in events] == [EventKind.BLOCKED]
-    assert not sim.collisions
-    gap = 2.0 - states["a"].x - 0.2 - 0.15
+    gap = gap_when_blocked(room, (beside, ahead), 0.6, 3.5, 2.0)
     assert 0.0 < gap < 0.06 + 0.05
