@@ -412,9 +412,11 @@ def check_endpoint(endpoint: str) -> str:
 
 
 def session_config(mode: str, listen: list[str] | None = None,
-                   connect: list[str] | None = None, lease_ms: int = 3000):
+                   connect: list[str] | None = None, lease_ms: int = 3000,
+                   timestamping: bool = False):
     """A zenoh config: multicast scouting off, a short lease; a client's open gives up
-    after CONNECT_ATTEMPT_MS (``open_client`` tries again until it is stopped)."""
+    after CONNECT_ATTEMPT_MS (``open_client`` tries again until it is stopped).
+    ``timestamping``: samples get timestamps (a latched ROS 2 publisher needs them)."""
     import zenoh
 
     conf = zenoh.Config()
@@ -428,6 +430,8 @@ def session_config(mode: str, listen: list[str] | None = None,
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    if timestamping:
+        conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 

@@ -420,11 +420,15 @@ def up(
              "when neither --viewer nor --save is given.")] = True,
     force: Annotated[bool, typer.Option(
         help="Replace the run record already in --out.")] = False,
+    ros2: Annotated[bool, typer.Option(
+        "--ros2", help="Drive every robot through ROS 2 messages over zenoh (odom, scan, "
+                       "cmd_vel; the settings file's ros2: section picks the keys).")] = False,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     from fleet.core.fleet_scenario import (
         FleetScenario,
         RobotStart,
+        Ros2Settings,
         layered_config,
         read_config_file,
     )
@@ -459,9 +463,11 @@ def up(
         robots={f"robot_{i + 1}": RobotStart(start=p) for i, p in enumerate(poses)},
         robot_radius_m=cfg.robot_radius_m, coverage_width_m=cfg.coverage_width_m,
         speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
-        rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()))
+        rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()),
+        ros2=cfg.ros2 or (Ros2Settings() if ros2 else None))
     _interrupt_on_signals()  # from here on, Ctrl-C and SIGTERM stop the fleet
-    err.print(escape(f"fleet of {robots} on {map_path.name}, run record {out_dir}"))
+    over = f", over ROS 2 ({scenario.ros2.keys} keys)" if scenario.ros2 else ""
+    err.print(escape(f"fleet of {robots} on {map_path.name}{over}, run record {out_dir}"))
     view_args: list[str] = []
     viewer_proc = web_url = None
     if save is not None:

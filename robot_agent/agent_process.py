@@ -24,11 +24,14 @@ import time
 import zenoh
 
 from fleet import bus
+from fleet.core.controller import ControllerParams
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
 from fleet.core.maps import load_map
+from fleet.core.robot_base import BaseParams
 from robot_agent.answer import apply_ack, apply_intent, respond
 from robot_agent.brain import AgentBrain
+from robot_agent.ros_driver import RosDriver, RosRobot
 
 log = logging.getLogger("robot_agent")
 
@@ -95,7 +98,10 @@ class Inbox:
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
-              stop: threading.Event) -> int:
+              stop: threading.Event, ros: RosRobot | None = None) -> int:
+    """Plan and drive ``robot`` until the run is over; ``ros``: the robot is a ROS 2
+    robot, driven from this process (``robot_agent.ros_driver``) instead of by a base
+    on the event and route keys."""
     f = scenario.fleet
     if robot not in scenario.robots:
         raise ValueError(f"robot {robot!r} is not in the scenario ({', '.join(scenario.robots)})")
@@ -157,11 +163,27 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             msg = bus.decode_sample(sample, bus.AckMsg, log, ctx)
             if msg is not None:
                 inbox.add(msg)
+                if driver is not None and (robot in msg.assignments or robot in msg.visits):
+                    driver.news()
+
+        def decide(event: bus.EventMsg) -> bus.RouteMsg:
+            """A ROS 2 robot's event, answered in its driver's thread."""
+            with work:
+                inbox.apply_until(event, stop)  # no barrier: everything heard so far
+                intent, route = respond(brain, event)
+                with contextlib.suppress(zenoh.ZError):
+                    intent_pub.put(intent.encode())
+                return route
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
                 stop.set()
 
+        driver = None
+        if ros is not None:
+            params = BaseParams(ControllerParams(dt_s=scenario.sim.dt_s),
+                                radius_m=scenario.robot_radius_m)
+            driver = RosDriver(session, robot, ros, occ, params, decide, stop)
         subs = [  # (2)
             session.declare_subscriber(bus.robot_key(f, robot, "event"), on_event),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
@@ -181,6 +203,10 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 brain.merge_coverage(msg.cells)
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
+        if driver is not None:
+            log.info("%s: ROS 2 robot at %s (%s keys, domain %d)", robot, ros.namespace,
+                     ros.settings.keys, ros.settings.domain)
+            driver.start()
         while not stop.is_set():
             try:
                 heard_at, event = events.get(timeout=0.1)
@@ -189,6 +215,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             with work:
                 answer(heard_at, event)
                 stats["queued"] -= 1
+        if driver is not None:
+            driver.close()
         token.undeclare()
         for s in subs:
             s.undeclare()

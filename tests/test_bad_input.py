@@ -153,6 +153,19 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
                           "'x' is not a zenoh endpoint")
 
 
+@pytest.mark.parametrize(("args", "message"), [
+    (["--ros-namespace", "/robot 1"], "'/robot 1/odom' is not a ROS 2 topic name"),
+    (["--initial-pose", "1,2"], "--initial-pose '1,2': write x,y,theta"),
+    (["--initial-pose", "1,nan,0"], "--initial-pose '1,nan,0': values must be finite"),
+    (["--id", "robot_9"], "robot 'robot_9' is not in the scenario"),
+])
+def test_bad_ros2_robot_options_are_one_line_errors(tmp_path, args, message):
+    scenario = small_scenario(tmp_path)
+    proc = cli("run", "--scenario", str(scenario), "--id", "robot_1", "--robot", "ros2", *args,
+               module="robot_agent.cli")
+    assert_one_line_error(proc, message)
+
+
 def test_help_keeps_its_units():
     proc = fleet("plan", "--help")
     assert proc.returncode == 0 and "Robot radius (m)" in " ".join(proc.stdout.split())

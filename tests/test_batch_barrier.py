@@ -41,3 +41,15 @@ def test_a_late_batch_goes_with_what_came_and_lost_robots_are_not_waited_for():
     assert barrier.release(now_s=11.0)[0].tick == 40  # nothing to wait for
     barrier.add_intent(intent("robot_9", 1))  # a stranger is not held
     assert barrier.held == []
+
+
+def test_a_batch_that_counts_no_answers_releases_everything_heard():
+    """ROS 2 robots' answers never pass the simulator: a batch without them in ``seen``
+    waits for none of their intents and takes every one heard so far."""
+    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0)
+    barrier.add_intent(intent("robot_1", 4))
+    barrier.add_intent(intent("robot_2", 7))
+    barrier.add_batch(TrajectoryMsg(tick=20, seen={}), arrived_s=0.0)
+    got, due = barrier.release(now_s=0.0)
+    assert got.tick == 20 and [(m.robot, m.seq) for m in due] == [("robot_1", 4), ("robot_2", 7)]
+    assert barrier.held == []

@@ -1,5 +1,6 @@
 """The architecture's import directions, read from the source (every import, also the
-ones inside functions): the agent sits on the shared core and the bus only, the roles
+ones inside functions): the agent sits on the shared core, the bus and the ROS 2
+codec only, the roles
 below the supervisor never import the agent, the pure cores never import zenoh or
 rerun, and the rooms import each other without a cycle."""
 
@@ -11,7 +12,7 @@ from conftest import REPO
 
 PACKAGES = ("fleet", "robot_agent", "decomposition")
 ROOMS = ("fleet.core", "fleet.sim", "fleet.coordinator", "fleet.view", "fleet.offline",
-         "fleet.run", "fleet.bus", "fleet.cli", "robot_agent", "decomposition")
+         "fleet.run", "fleet.ros2", "fleet.bus", "fleet.cli", "robot_agent", "decomposition")
 PURE = ("fleet.core", "decomposition", "robot_agent.binn", "robot_agent.planner")
 
 
@@ -49,9 +50,9 @@ def test_every_fleet_module_lives_in_a_room():
     assert stray == []
 
 
-def test_the_agent_uses_only_the_core_and_the_bus():
+def test_the_agent_uses_only_the_core_the_bus_and_ros2():
     bad = {m: sorted(i for i in imps if i.startswith("fleet") and i != "fleet"
-                     and not under(i, ("fleet.core", "fleet.bus")))
+                     and not under(i, ("fleet.core", "fleet.bus", "fleet.ros2")))
            for m, imps in module_imports().items() if m.startswith("robot_agent")}
     assert {m: v for m, v in bad.items() if v} == {}
 
@@ -60,7 +61,7 @@ def test_core_sim_coordinator_and_view_never_import_the_agent():
     bad = {m: sorted(i for i in imps if under(i, ("robot_agent",)))
            for m, imps in module_imports().items()
            if under(m, ("fleet.core", "fleet.sim", "fleet.coordinator", "fleet.view",
-                        "fleet.bus"))}
+                        "fleet.ros2", "fleet.bus"))}
     assert {m: v for m, v in bad.items() if v} == {}
 
 
@@ -91,4 +92,5 @@ def test_rooms_import_each_other_without_a_cycle():
     for room in ROOMS:
         if room not in state:
             visit(room, [])
-    assert edges["robot_agent"] <= {"fleet.core", "fleet.bus", "decomposition"}
+    assert edges["robot_agent"] <= {"fleet.core", "fleet.bus", "fleet.ros2", "decomposition"}
+    assert "fleet.ros2" not in edges["fleet.core"]  # the core knows no ROS 2 codec

@@ -43,6 +43,10 @@ def test_yaml_1_1_numbers_written_as_strings_are_numbers():
     ({}, {"speed": "inf"}, "--speed 'inf': must be a factor of real time, 0 < speed <= 1000"),
     ({}, {"robot_radius_m": 1e-6}, "--robot-radius 1e-06: expected float >= 0.02"),
     ({"starts": [[1, 2], [3, "x"]]}, {}, "c.yaml: starts[1][1]: expected float, got str"),
+    ({"ros2": {"keys": "dds"}}, {}, "c.yaml: ros2.keys: invalid enum value 'dds'; choose one "
+                                    "of rmw_zenoh, ros2dds"),
+    ({"ros2": {"domain": 300}}, {}, "c.yaml: ros2.domain: expected int <= 232"),
+    ({"ros2": {"distro": "iron"}}, {}, "choose one of humble, jazzy"),
 ])
 def test_bad_settings_name_the_file_or_flag_and_the_key(file_data, flags, message):
     with pytest.raises(ScenarioError) as caught:

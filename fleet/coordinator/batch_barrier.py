@@ -6,7 +6,9 @@ Each batch carries ``seen`` (how many answers the simulator had from each robot 
 sent the batch); an intent carries its ``seq``.  The barrier holds intents and batches
 in arrival order and releases the oldest batch with exactly the intents whose ``seq``
 it counts; one that waited longer than a timeout is released with what has come (a
-lost message must not stop the run).
+lost message must not stop the run).  A robot the batch does not count (absent from
+``seen``: a ROS 2 robot, whose answers the simulator never sees) has every intent heard
+so far released with it.
 """
 
 from __future__ import annotations
@@ -56,6 +58,9 @@ class BatchBarrier:
         if not (self.counted(batch) or self.late(now_s)):
             return None
         self.batches.popleft()
-        due = [m for m in self.held if m.seq <= batch.seen.get(m.robot, 0)]
-        self.held = [m for m in self.held if m.seq > batch.seen.get(m.robot, 0)]
+        def counted(m: IntentMsg) -> bool:
+            return m.robot not in batch.seen or m.seq <= batch.seen[m.robot]
+
+        due = [m for m in self.held if counted(m)]
+        self.held = [m for m in self.held if not counted(m)]
         return batch, due

@@ -22,6 +22,7 @@ command line, which win::
            appear_s: 10, loop: true}
       faults:
         - {robot: robot_2, at_s: 30, kind: die}     # or kind: stall
+    ros2: {keys: rmw_zenoh, domain: 0, distro: jazzy, cmd_vel_stamped: false}  # --ros2
 
 ``fleet up`` resolves them into one ``FleetScenario`` (JSON, ``scenario.json`` in the run
 directory) that the coordinator, simulator, agents and viewer read.  Both are msgspec
@@ -37,7 +38,7 @@ from typing import Annotated, Literal
 import msgspec
 
 from decomposition import Method
-from fleet.core.choices import FaultKind, Rule
+from fleet.core.choices import FaultKind, RosDistro, RosKeys, Rule
 from fleet.core.footprint import MAX_RADIUS_M, MIN_RADIUS_M, RobotSpec
 
 # Bounds: a value outside is a typo or would not finish (see README "Limits").
@@ -111,6 +112,18 @@ class SimSettings(Settings):
     faults: Annotated[list[FaultSettings], msgspec.Meta(max_length=1000)] = []
 
 
+class Ros2Settings(Settings):
+    """Robots reached over ROS 2 (``fleet up --ros2``): each robot's ``odom``, ``scan``
+    and ``cmd_vel`` under the namespace ``/<robot id>``, on zenoh keys as ``keys`` maps
+    them (``fleet.ros2.keys``), with the type hashes of ``distro``; ``cmd_vel_stamped``:
+    the robots take TwistStamped rather than Twist."""
+
+    keys: RosKeys = RosKeys.RMW_ZENOH
+    domain: Annotated[int, msgspec.Meta(ge=0, le=232)] = 0
+    distro: RosDistro = RosDistro.JAZZY
+    cmd_vel_stamped: bool = False
+
+
 class RunChoices(Settings):
     """What the user's settings and the resolved scenario share."""
 
@@ -121,6 +134,7 @@ class RunChoices(Settings):
     rule: Rule = Rule.ZIGZAG
     max_sim_s: MaxSimS = 36_000.0
     sim: SimSettings = SimSettings()
+    ros2: Ros2Settings | None = None  # None: the simulator's own robot interface
 
 
 class FleetConfig(RunChoices):
@@ -165,7 +179,8 @@ class FleetScenario(RunChoices, kw_only=True):
         path.write_text(msgspec.json.format(msgspec.json.encode(self).decode()) + "\n")
 
 
-CHOICES = {"rule": Rule, "method": Method, "kind": FaultKind}
+CHOICES = {"rule": Rule, "method": Method, "kind": FaultKind, "keys": RosKeys,
+           "distro": RosDistro}
 
 
 def _problem(exc: msgspec.ValidationError) -> tuple[str, str]:

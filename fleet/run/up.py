@@ -34,9 +34,12 @@ def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
                              str(scenario_path), "--listen", endpoint],
              "sim": [py, "-m", "fleet.cli", "sim", "--scenario", str(scenario_path),
                      "--connect", endpoint]}
+    # ROS 2 robots (scenario ``ros2``): each agent drives its robot on ROS 2 topics, on
+    # the simulator's clock.
+    ros = ["--robot", "ros2", "--sim-time"] if scenario.ros2 is not None else []
     for r in scenario.robot_ids:
         parts[r] = [py, "-m", "robot_agent.cli", "run", "--scenario", str(scenario_path),
-                    "--id", r, "--connect", endpoint]
+                    "--id", r, "--connect", endpoint, *ros]
     if view_args:
         parts["viewer"] = [py, "-m", "fleet.cli", "view", "--scenario", str(scenario_path),
                            "--connect", endpoint, *view_args]

@@ -65,8 +65,12 @@ class FleetStepper:
     """The simulator and the robot bases; the loop's state between ticks."""
 
     def __init__(self, sim: Simulator, starts: dict[str, tuple[float, float, float]],
-                 seed: int = 0, batch_ticks: int = TRAJECTORY_BATCH_TICKS) -> None:
+                 seed: int = 0, batch_ticks: int = TRAJECTORY_BATCH_TICKS,
+                 counts_answers: bool = True) -> None:
         self.sim = sim
+        # False: the robots' agents drive them over ROS 2 (fleet.sim.ros_view); the loop
+        # never sees their answers, so batches count none (``seen`` empty).
+        self.counts_answers = counts_answers
         self.robots = sorted(starts)
         self.batch_ticks = batch_ticks
         self.states = sim.reset(seed, starts)
@@ -95,7 +99,8 @@ class FleetStepper:
             self.rows[r].append((st.t, st.x, st.y, st.theta))
 
     def take_batch(self, final: bool = False) -> TrajectoryMsg:
-        msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=dict(self.seen),
+        seen = dict(self.seen) if self.counts_answers else {}
+        msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=seen,
                             lost=sorted(self.lost))
         self.rows = {r: [] for r in self.robots}
         return msg

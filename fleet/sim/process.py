@@ -2,8 +2,10 @@
 bases inside) with the agents and the coordinator behind ports on the bus.
 
 Recipe: (1) load map and scenario (2) wait for the coordinator and the agents (3) run
-the loop, asking agents on their event keys and the coordinator on the trajectory key,
-publishing each robot's state once per sim second (4) send the final batch.
+the loop, asking agents on their event keys (or, with ``ros2`` in the scenario, driving
+the robots from their agents' ROS 2 commands: ``fleet.sim.ros_view``) and the
+coordinator on the trajectory key, publishing each robot's state once per sim second
+(4) send the final batch.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import logging
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 
 import zenoh
 
@@ -19,6 +22,7 @@ from fleet import bus
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.maps import load_map
 from fleet.sim.lockstep import FleetStepper, run_lockstep
+from fleet.sim.ros_view import ROS_LIDAR, RobotsOnRos, run_ros_loop
 from fleet.sim.scenario import sim_config
 from fleet.sim.sim_clock import SimClock
 from fleet.sim.simulator import SimRobot, Simulator
@@ -109,6 +113,10 @@ class AgentsOnBus:
                 q.clear()
         return out
 
+    def is_alive(self, robot: str) -> bool:
+        with self.lock:
+            return robot in self.alive
+
     def gone(self) -> list[str]:
         with self.lock:
             out = sorted(set(self.routes) - self.alive - self.reported)
@@ -158,9 +166,13 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     f = scenario.fleet
     occ = load_map(scenario.map)  # (1)
     robots = scenario.robot_ids
-    sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots},
-                    sim_config(scenario.sim))
-    stepper = FleetStepper(sim, {r: scenario.start(r) for r in robots}, scenario.seed)
+    config = sim_config(scenario.sim)
+    ros2 = scenario.ros2
+    if ros2 is not None and config.lidar is None:
+        config = replace(config, lidar=ROS_LIDAR)  # ROS 2 robots' bases read scans
+    sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots}, config)
+    starts = {r: scenario.start(r) for r in robots}
+    stepper = FleetStepper(sim, starts, scenario.seed, counts_answers=ros2 is None)
     session = bus.open_client(connect, stop, log)
     if session is None:
         return 130  # stopped before the coordinator was there
@@ -198,15 +210,27 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                          1e3 * wall / s.tick, sum(s.asked.values()), s.sim.t / wall)
             clock.wait_until(s.sim.t)
 
-        end = run_lockstep(stepper, agents, coordinator, scenario.speed is None,  # (3)
-                           stop.is_set, after_tick)
+        lockstep = scenario.speed is None
+        if ros2 is None:  # (3)
+            end = run_lockstep(stepper, agents, coordinator, lockstep, stop.is_set, after_tick)
+        else:
+            on_ros = RobotsOnRos(session, ros2, robots, starts, config.lidar, reply_timeout_s,
+                                 stop)
+            log.info("robots on ROS 2 (%s keys, domain %d): /<robot>/odom, scan, cmd_vel",
+                     ros2.keys, ros2.domain)
+            end = run_ros_loop(stepper, on_ros, agents, coordinator, lockstep, stop.is_set,
+                               after_tick)
+            agents.waited_s += on_ros.waited_s
+            on_ros.close()
         wall = time.monotonic() - started
         events = sum(stepper.asked.values())
+        answers = events if ros2 is None else stepper.tick  # ROS 2: one command a tick
         log.info("run over at tick %d (%s): %.1f s wall, %.1fx real time; %d events, "
-                 "%.2f ms waiting per answer; %d batches, %.2f ms waiting per ack",
-                 stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9), events,
-                 1e3 * agents.waited_s / max(events, 1), coordinator.batches,
-                 1e3 * coordinator.waited_s / max(coordinator.batches, 1))
+                 "%.2f ms waiting per answer; %d batches, %.2f ms waiting per ack; "
+                 "%d contacts", stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9),
+                 events, 1e3 * agents.waited_s / max(answers, 1), coordinator.batches,
+                 1e3 * coordinator.waited_s / max(coordinator.batches, 1),
+                 len(stepper.sim.collisions))
         coordinator.send(stepper.take_batch(final=True))  # (4)
         token.undeclare()
         done.undeclare()

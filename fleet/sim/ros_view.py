@@ -1,0 +1,156 @@
+"""The simulator's ROS 2 view (``fleet sim`` with ``ros2`` in the scenario): each
+simulated robot is a ROS 2 robot under ``/<robot id>``, publishing ``odom``
+(nav_msgs/msg/Odometry, its odom frame being its start pose) and ``scan``
+(sensor_msgs/msg/LaserScan) every tick and taking ``cmd_vel`` (geometry_msgs/msg/Twist
+or TwistStamped).  The robots' bases then run in their agents (``fleet.ros2.ros_base``),
+as on real robots; the simulator only moves bodies.
+
+The loop, one tick as a recipe:
+
+1. record every robot's row;
+2. at a batch boundary apply the coordinator's ack (lost robots stop) and hand it the
+   batch (which counts no answers: ``seen`` is empty);
+3. publish every moving robot's scan, then its odometry;
+4. lockstep: wait for one ``cmd_vel`` from each of them whose agent is alive, answering
+   that odometry; paced: take the newest command each robot has sent;
+5. step the simulator with those commands (a robot without one stands still).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+
+from fleet.core.fleet_scenario import Ros2Settings
+from fleet.ros2.messages import Odom, RosCodec, RosMessageError, RosType, Scan
+from fleet.ros2.ros_base import Frame2D
+from fleet.ros2.ros_bus import RosTopics
+from fleet.sim.lidar import LidarSpec
+from fleet.sim.lockstep import CoordinatorPort, FleetStepper
+from fleet.sim.simulator import RobotState
+
+log = logging.getLogger("fleet")
+# What a ROS 2 robot's scan looks like when the scenario sets no lidar: a TurtleBot 3's
+# LDS-01 (360 beams, 3.5 m).
+ROS_LIDAR = LidarSpec(beams=360, fov_rad=2 * math.pi, range_m=3.5)
+SCAN_RANGE_MIN_M = 0.05
+
+
+def robot_readings(codec: RosCodec, st: RobotState, odom_from_map: Frame2D, lidar: LidarSpec
+                   ) -> tuple[bytes | None, bytes]:
+    """A simulated robot's LaserScan (None without a scan) and Odometry payloads; its
+    odom frame is ``odom_from_map`` (the inverse of its start pose)."""
+    scan = None
+    if st.scan is not None:
+        angles = lidar.angles()
+        increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
+        scan = codec.encode_scan(Scan(st.t, float(angles[0]), increment, SCAN_RANGE_MIN_M,
+                                      lidar.range_m, st.scan))
+    x, y, yaw = odom_from_map.apply(*st.odom)
+    return scan, codec.encode_odometry(Odom(st.t, x, y, yaw, st.v, st.omega))
+
+
+class RobotsOnRos:
+    """The simulated robots' ROS 2 topics: odometry and scans out, commands in."""
+
+    def __init__(self, session, settings: Ros2Settings, robots: list[str],
+                 starts: dict[str, tuple[float, float, float]], lidar: LidarSpec,
+                 reply_timeout_s: float, stop: threading.Event) -> None:
+        self.codec = RosCodec()
+        self.settings = settings
+        self.lidar = lidar
+        self.reply_timeout_s = reply_timeout_s
+        self.stop = stop
+        self.odom_from_map = {r: Frame2D(*starts[r]).inverse() for r in robots}
+        self.lock = threading.Condition()
+        self.sent = dict.fromkeys(robots, 0)  # odometry readings published
+        self.got = dict.fromkeys(robots, 0)  # commands heard
+        self.command = {r: (0.0, 0.0) for r in robots}
+        self.waited_s = 0.0
+        self.topics = {r: RosTopics(session, settings, "/" + r) for r in robots}
+        twist = RosType.TWIST_STAMPED if settings.cmd_vel_stamped else RosType.TWIST
+        self.odom_pubs = {r: t.publisher("odom", RosType.ODOMETRY) for r, t in self.topics.items()}
+        self.scan_pubs = {r: t.publisher("scan", RosType.LASER_SCAN)
+                          for r, t in self.topics.items()}
+        self.subs = [t.subscribe("cmd_vel", twist, self._on_command(r))
+                     for r, t in self.topics.items()]
+
+    def _on_command(self, robot: str) -> Callable[[bytes], None]:
+        def on_payload(payload: bytes) -> None:
+            try:
+                command = self.codec.decode_twist(payload, self.settings.cmd_vel_stamped)
+            except RosMessageError as exc:
+                log.warning("%s/cmd_vel: dropped: %s", robot, exc)
+                return
+            with self.lock:
+                self.command[robot] = command
+                self.got[robot] += 1
+                self.lock.notify_all()
+        return on_payload
+
+    def publish(self, robot: str, st: RobotState) -> None:
+        """(3) The robot's scan, then its odometry."""
+        scan, odom = robot_readings(self.codec, st, self.odom_from_map[robot], self.lidar)
+        if scan is not None:
+            self.scan_pubs[robot].put(scan)
+        with self.lock:
+            self.sent[robot] += 1
+        self.odom_pubs[robot].put(odom)
+
+    def commands(self, robots: list[str], alive: Callable[[str], bool], lockstep: bool
+                 ) -> dict[str, tuple[float, float]]:
+        """(4) Each robot's command; lockstep: once it answers its last odometry."""
+        t0 = time.perf_counter()
+        with self.lock:
+            if lockstep:
+                def answered() -> bool:
+                    return self.stop.is_set() or all(
+                        self.got[r] >= self.sent[r] or not alive(r) for r in robots)
+
+                if not self.lock.wait_for(answered, timeout=self.reply_timeout_s):
+                    late = [r for r in robots if self.got[r] < self.sent[r]]
+                    log.warning("no cmd_vel from %s in %.0f s; they stand still",
+                                ", ".join(late), self.reply_timeout_s)
+                    for r in late:
+                        self.got[r] = self.sent[r]
+                        self.command[r] = (0.0, 0.0)
+            self.waited_s += time.perf_counter() - t0
+            return {r: self.command[r] for r in robots}
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+
+
+def run_ros_loop(stepper: FleetStepper, robots: RobotsOnRos, agents, coordinator:
+                 CoordinatorPort, lockstep: bool, stopped: Callable[[], bool],
+                 after_tick: Callable[[FleetStepper], None] | None = None) -> str:
+    """Run the loop until the coordinator ends the run (its reason) or ``stopped()``.
+    ``agents`` tells which agents are alive and which have gone (``AgentsOnBus``)."""
+    while not stopped():
+        stepper.record()  # (1)
+        if stepper.batch_due:  # (2)
+            if stepper.awaiting is not None:
+                ack = coordinator.ack(stepper.awaiting)
+                if ack is not None:
+                    stepper.apply_ack(ack)
+                    if ack.end:
+                        return ack.end
+            coordinator.send(stepper.take_batch())
+            stepper.awaiting = stepper.tick
+        for r in agents.gone():
+            stepper.mark_lost(r)
+        moving = [r for r in stepper.robots
+                  if r not in stepper.lost and stepper.states[r].alive]
+        for r in moving:  # (3)
+            robots.publish(r, stepper.states[r])
+        commands = robots.commands(moving, agents.is_alive, lockstep)  # (4)
+        stepper.commands = {r: commands.get(r, (0.0, 0.0)) for r in stepper.robots}
+        stepper.step()  # (5)
+        if after_tick is not None:
+            after_tick(stepper)
+    return "stopped"
+
