@@ -158,3 +158,31 @@ def test_pose_estimates_round_trip(codec):
     assert (pose.x, pose.y, pose.frame_id) == (3.0, 4.0, "map")
     assert pose.yaw == pytest.approx(-0.5)
     assert RosType.POSE_WITH_COVARIANCE_STAMPED == "geometry_msgs/msg/PoseWithCovarianceStamped"
+
+
+def test_the_grids_put_every_coverage_cell_where_its_anchor_is(codec):
+    from conftest import SMALL_MAP
+
+    from fleet.core.fleet_world import build_world
+    from fleet.core.footprint import RobotSpec
+    from fleet.core.maps import load_map
+    from fleet.ros2.grids import coverage_values, grid_frame, region_values
+
+    world = build_world(load_map(SMALL_MAP), RobotSpec(0.15), "center")
+    covered = np.zeros(world.n_cells, dtype=bool)
+    covered[::3] = True
+    frame = grid_frame(world)
+    raw = codec.encode_grid(1.0, coverage_values(world, covered), frame.resolution_m,
+                            frame.origin)
+    msg = STORE.deserialize_cdr(raw, "nav_msgs/msg/OccupancyGrid")
+    data = np.asarray(msg.data).reshape(msg.info.height, msg.info.width)
+    assert (data >= 0).sum() == world.n_cells and (data == 100).sum() == covered.sum()
+    for cell in range(0, world.n_cells, 17):  # ROS's (row from the bottom, col) of the anchor
+        x, y = world.anchor_xy(cell)
+        row = int((y - msg.info.origin.position.y) / msg.info.resolution)
+        col = int((x - msg.info.origin.position.x) / msg.info.resolution)
+        assert data[row, col] == (100 if covered[cell] else 0)
+    owner = np.arange(world.n_cells) % 3 - 1  # -1: nobody's
+    regions = region_values(world, owner, 3)
+    assert set(np.unique(regions)) == {-1, 33, 66}
+    assert (regions == -1).sum() == (world.grid.index < 0).sum() + (owner == -1).sum()

@@ -9,13 +9,15 @@ would hold up the messages routed behind it.  The main loop feeds the lockstep b
 Recipe (``CoordinatorProcess.run``): (1) load map and scenario, lay the world, make the
 policy (it splits the floor) (2) serve assignments, the coverage map and the trajectory
 history (3) hear intents and batches (4) for each batch: wait for the intents it counts,
-let the policy act, publish its ack and the new regions (5) publish progress, then the
-end (6) write the run record.
+let the policy act, publish its ack and the new regions (5) publish progress (with ROS 2
+robots also ``/coverage_map`` and ``/coverage_regions`` as occupancy grids:
+``fleet.ros2.grids``), then the end (6) write the run record.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -29,9 +31,13 @@ from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
 from fleet.core.maps import load_map
+from fleet.ros2.grids import coverage_values, grid_frame, region_values
+from fleet.ros2.messages import RosCodec, RosType
+from fleet.ros2.ros_bus import RosPublisher, RosTopics
 
 log = logging.getLogger("fleet")
 PROGRESS_EVERY_S = 0.2  # wall seconds between progress messages
+GRID_EVERY_S = 1.0  # wall seconds between ROS 2 occupancy grids (with ROS 2 robots)
 
 
 class CoordinatorProcess:
@@ -55,6 +61,32 @@ class CoordinatorProcess:
         self.final = threading.Event()  # the simulator's last rows came
         self.sim_gone = threading.Event()
         self.logged = 0  # policy log lines written so far
+        self.ros2 = scenario.ros2
+        self.grid_frame = grid_frame(self.world)
+        self.grids_at = -math.inf  # wall time of the last ROS 2 grids
+
+    def ros_views(self, session) -> dict[str, RosPublisher]:
+        """With ROS 2 robots: the latched publishers of ``/coverage_map`` and
+        ``/coverage_regions`` (nav_msgs/msg/OccupancyGrid)."""
+        if self.ros2 is None:
+            return {}
+        topics = RosTopics(session, self.ros2)
+        return {name: topics.publisher("/" + name, RosType.OCCUPANCY_GRID, latched=True)
+                for name in ("coverage_map", "coverage_regions")}
+
+    def publish_grids(self, views: dict[str, RosPublisher], codec: RosCodec) -> None:
+        """The coverage and the regions as occupancy grids, at most once a wall second."""
+        if not views or time.monotonic() - self.grids_at < GRID_EVERY_S:
+            return
+        self.grids_at = time.monotonic()
+        book, frame = self.policy.book, self.grid_frame
+        with self.state:
+            values = {"coverage_map": coverage_values(self.world, book.covered),
+                      "coverage_regions": region_values(self.world, book.owner,
+                                                        len(self.robots))}
+            t = self.policy.t
+        for name, grid in values.items():
+            views[name].put(codec.encode_grid(t, grid, frame.resolution_m, frame.origin))
 
     # -- what the coordinator tells --------------------------------------------------
     def assignment(self, r: str) -> bus.AssignmentMsg:
@@ -158,7 +190,10 @@ class CoordinatorProcess:
         """Coordinate the fleet until completion, ``stop`` or the sim-time limit; 0 when
         complete."""
         f = self.f
-        with zenoh.open(bus.session_config("router", listen=listen)) as session:
+        codec = RosCodec()
+        with zenoh.open(bus.session_config("router", listen=listen,
+                                           timestamping=self.ros2 is not None)) as session:
+            views = self.ros_views(session)
             assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in self.robots}
             ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
             map_pub = session.declare_publisher(bus.key(f, "coverage", "map"))
@@ -198,6 +233,9 @@ class CoordinatorProcess:
                     with self.state:
                         map_pub.put(self.snapshot().encode())
                         progress_pub.put(self.progress().encode())
+                    self.publish_grids(views, codec)
+            self.grids_at = -math.inf
+            self.publish_grids(views, codec)  # the final coverage, for late joiners
             done_pub.put(bus.DoneMsg(reason=reason, t=self.policy.t).encode())
             log.info("t=%.1f run over: %s", self.policy.t, reason)
             self.final.wait(5.0)  # the simulator's last rows

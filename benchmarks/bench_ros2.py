@@ -1,0 +1,87 @@
+"""The same fleet run with and without ROS 2 in the loop: `fleet up` as is, and
+`fleet up --ros2` (every robot driven through nav_msgs/Odometry, sensor_msgs/LaserScan
+and geometry_msgs/Twist over zenoh, its base in its agent), with rmw_zenoh keys and
+with zenoh-bridge-ros2dds keys.
+
+    python benchmarks/bench_ros2.py [MAP.yaml ...] [--robots 3] [--keys rmw_zenoh,ros2dds]
+
+Prints one markdown row per run: mode, exit, completed, the record's floor coverage and
+its 1 cm figure, makespan [sim s] and makespan / T*, wall time, the simulator's speed
+while running, its contact count, and what benchmarks/check_run.py recomputes from the
+record and the map alone (floor coverage, trajectory points overlapping walls, closest
+robot centres [m]).  Default map: the bundled one.  Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from check_run import check_run
+
+BUNDLED = Path(__file__).resolve().parents[1] / "configs/maps/aws_small_house/aws_small_house.yaml"
+
+
+def run(map_path: Path, robots: int, out: Path, keys: str | None) -> tuple[int, float, dict]:
+    cmd = [sys.executable, "-m", "fleet.cli", "up", "--robots", str(robots), "--map",
+           str(map_path), "--out", str(out), "--no-recording"]
+    if keys is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        config = out.parent / f"{out.name}.yaml"
+        config.write_text(f"ros2: {{keys: {keys}}}\n")
+        cmd += ["--ros2", "--config", str(config)]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)
+    wall = time.monotonic() - t0
+    record = out / "run.json"
+    return proc.returncode, wall, json.loads(record.read_text()) if record.exists() else {}
+
+
+def sim_figures(out: Path) -> tuple[float, str]:
+    """The simulator's last 'Nx real time' figure and its contact count."""
+    log = out / "sim.log"
+    text = log.read_text() if log.exists() else ""
+    speeds = re.findall(r"([0-9.]+)x real time", text)
+    contacts = re.findall(r"(\d+) contacts", text)
+    return (float(speeds[-1]) if speeds else float("nan")), (contacts[-1] if contacts else "-")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("maps", nargs="*", type=Path, default=[BUNDLED])
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--keys", default="rmw_zenoh,ros2dds")
+    args = ap.parse_args()
+    modes = [None, *args.keys.split(",")]
+    print("| map | mode | exit | completed | coverage % | 1 cm coverage % | makespan s "
+          "| makespan / T* | wall s | while running | contacts | recomputed coverage % "
+          "| wall overlaps | closest centres m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for map_path in args.maps:
+            for keys in modes:
+                mode = "robot interface" if keys is None else f"ROS 2, {keys}"
+                print(f"{map_path.stem}: {mode} ...", file=sys.stderr, flush=True)
+                out = Path(tmp) / f"{map_path.stem}-{keys or 'plain'}"
+                code, wall, data = run(map_path, args.robots, out, keys)
+                m = data.get("metrics", {})
+                check = check_run(out) if (out / "trajectories.csv").exists() else {}
+                speed, contacts = sim_figures(out)
+                nan = float("nan")
+                print(f"| {map_path.stem} | {mode} | {code} | {data.get('completed')} | "
+                      f"{m.get('coverage_pct', nan):.2f} | {m.get('fine_coverage_pct', nan):.2f} "
+                      f"| {m.get('makespan_s', nan):.0f} | "
+                      f"{m.get('makespan_over_lower_bound', nan):.2f} | {wall:.0f} | "
+                      f"{speed:.1f} | {contacts} | {check.get('coverage_pct', nan):.2f} | "
+                      f"{check.get('wall_overlaps', '-')} | "
+                      f"{check.get('min_centre_gap_m', nan):.4f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
