@@ -3,11 +3,17 @@
 
 Recipe: (1) subscribe to ``odom``, ``scan`` and ``amcl_pose`` under the robot's
 namespace (2) for each odometry reading, newest first (older ones waiting are
-skipped): run the base; an event goes to the agent's brain at once (``decide``) and
-its route to the base in the same reading (3) publish one ``cmd_vel`` per reading
-(4) in wall-clock mode, when odometry has not come for ODOM_STALE_S, publish a stop
-(once per lapse) and say so.  Under a simulator's clock (``sim_time``) the robot's
-time stands still with its odometry: nothing goes stale.
+skipped): give the base the routes the brain has answered, run it, and hand an event
+to the brain (``decide``) (3) publish one ``cmd_vel`` per reading (4) in wall-clock
+mode, when odometry has not come for ODOM_STALE_S, publish a stop (once per lapse) and
+say so.
+
+Under a lockstep simulator's clock (``sim_time``) the simulator waits for each
+command, so the brain decides at once and its route drives the robot in the same
+reading; nothing goes stale, as the robot's time stands still with its odometry.  On
+wall-clock time (a real robot, a paced simulator) the brain decides on a thread of its
+own while the base keeps commanding the robot: a decision that takes a while must not
+leave the robot driving on the last command unwatched.
 
 Bad payloads (a wrong type on a topic, truncated CDR, NaN poses) are logged and
 dropped.
@@ -16,8 +22,10 @@ dropped.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -70,6 +78,8 @@ class RosDriver:
         self.stopped_stale = False
         self.seq = 0
         self.readings = 0
+        self.questions: queue.Queue[bus.EventMsg] = queue.Queue()  # wall-clock mode
+        self.answers: deque[bus.RouteMsg] = deque()
         topics = RosTopics(session, ros.settings, ros.namespace)
         self.stamped = ros.settings.cmd_vel_stamped
         twist = RosType.TWIST_STAMPED if self.stamped else RosType.TWIST
@@ -80,14 +90,20 @@ class RosDriver:
             topics.subscribe("amcl_pose", RosType.POSE_WITH_COVARIANCE_STAMPED,
                              self._on_pose),
         ]
-        self.thread = threading.Thread(target=self._run, name=f"{robot}-ros-base", daemon=True)
+        self.threads = [threading.Thread(target=self._run, name=f"{robot}-ros-base",
+                                         daemon=True)]
+        if not ros.sim_time:
+            self.threads.append(threading.Thread(target=self._think, name=f"{robot}-brain",
+                                                 daemon=True))
 
     def start(self) -> None:
-        self.thread.start()
+        for t in self.threads:
+            t.start()
 
     def close(self) -> None:
         self.stop.set()
-        self.thread.join(timeout=5.0)
+        for t in self.threads:
+            t.join(timeout=5.0)
         for s in self.subs:
             s.undeclare()
 
@@ -149,21 +165,45 @@ class RosDriver:
 
     def _step(self, odom: Odom) -> tuple[float, float]:
         with self.lock:
+            while self.answers:  # (2) answered since the last reading (wall-clock mode)
+                self._follow(self.answers.popleft())
             command, kind = self.base.on_odom(odom)
             self.readings += 1
         if kind is None:
             return command
-        return self._answer(kind, odom)
+        event = self._event(kind)
+        if not self.ros.sim_time:
+            self.questions.put(event)
+            return command
+        route = self.decide(event)
+        with self.lock:
+            return self.base.take(route.route_id, waypoints_of(route), route.wake_ticks,
+                                  route.append, route.lookahead_m)
 
-    def _answer(self, kind: EventKind, odom: Odom) -> tuple[float, float]:
+    def _event(self, kind: EventKind) -> bus.EventMsg:
         base = self.base
         x, y, theta = base.pose
         self.seq += 1
         base.base.wake_tick = None  # asked now: its answer says when to ask again
-        event = bus.EventMsg(robot=self.robot, seq=self.seq, tick=base.tick,
-                             t=base.tick * base.dt_s,
-                             kind=kind, route_id=base.base.route_id, x=x, y=y, theta=theta)
-        route = self.decide(event)
-        with self.lock:
-            return base.take(route.route_id, np.array(route.waypoints, dtype=float).reshape(-1, 2),
-                             route.wake_ticks, route.append, route.lookahead_m)
+        return bus.EventMsg(robot=self.robot, seq=self.seq, tick=base.tick,
+                            t=base.tick * base.dt_s, kind=kind, route_id=base.base.route_id,
+                            x=x, y=y, theta=theta)
+
+    def _follow(self, route: bus.RouteMsg) -> None:
+        self.base.base.follow(route.route_id, waypoints_of(route), self.base.tick,
+                              route.wake_ticks, route.append, route.lookahead_m)
+
+    def _think(self) -> None:
+        """The brain's thread (wall-clock mode): events in, routes out, in order."""
+        while not self.stop.is_set():
+            try:
+                event = self.questions.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            route = self.decide(event)
+            with self.lock:
+                self.answers.append(route)
+
+
+def waypoints_of(route: bus.RouteMsg) -> np.ndarray:
+    return np.array(route.waypoints, dtype=float).reshape(-1, 2)

@@ -34,9 +34,11 @@ def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
                              str(scenario_path), "--listen", endpoint],
              "sim": [py, "-m", "fleet.cli", "sim", "--scenario", str(scenario_path),
                      "--connect", endpoint]}
-    # ROS 2 robots (scenario ``ros2``): each agent drives its robot on ROS 2 topics, on
-    # the simulator's clock.
-    ros = ["--robot", "ros2", "--sim-time"] if scenario.ros2 is not None else []
+    # ROS 2 robots (scenario ``ros2``): each agent drives its robot on ROS 2 topics; in
+    # lockstep on the simulator's clock, paced on the wall clock as on real robots.
+    ros = []
+    if scenario.ros2 is not None:
+        ros = ["--robot", "ros2", *(["--sim-time"] if scenario.speed is None else [])]
     for r in scenario.robot_ids:
         parts[r] = [py, "-m", "robot_agent.cli", "run", "--scenario", str(scenario_path),
                     "--id", r, "--connect", endpoint, *ros]

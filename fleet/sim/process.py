@@ -218,7 +218,8 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                                  stop)
             log.info("robots on ROS 2 (%s keys, domain %d): /<robot>/odom, scan, cmd_vel",
                      ros2.keys, ros2.domain)
-            end = run_ros_loop(stepper, on_ros, agents, coordinator, lockstep, stop.is_set,
+            tick_wall_s = None if lockstep else config.dt_s / scenario.speed
+            end = run_ros_loop(stepper, on_ros, agents, coordinator, tick_wall_s, stop.is_set,
                                after_tick)
             agents.waited_s += on_ros.waited_s
             on_ros.close()

@@ -11,8 +11,10 @@ The loop, one tick as a recipe:
 2. at a batch boundary apply the coordinator's ack (lost robots stop) and hand it the
    batch (which counts no answers: ``seen`` is empty);
 3. publish every moving robot's scan, then its odometry;
-4. lockstep: wait for one ``cmd_vel`` from each of them whose agent is alive, answering
-   that odometry; paced: take the newest command each robot has sent;
+4. wait for one ``cmd_vel`` from each of them whose agent is alive, answering that
+   odometry: in lockstep as long as it takes, paced up to one tick's wall time (at 10x
+   real time a millisecond of latency is ten of a real robot's), then take the newest
+   command each robot has sent (none for CMD_TIMEOUT_S of wall time: stand still);
 5. step the simulator with those commands (a robot without one stands still).
 """
 
@@ -37,6 +39,9 @@ log = logging.getLogger("fleet")
 # LDS-01 (360 beams, 3.5 m).
 ROS_LIDAR = LidarSpec(beams=360, fov_rad=2 * math.pi, range_m=3.5)
 SCAN_RANGE_MIN_M = 0.05
+# Paced runs: a robot whose last command is older than this [wall s] stops, as a real
+# base's cmd_vel timeout stops it when its driver falls silent.
+CMD_TIMEOUT_S = 0.5
 
 
 def robot_readings(codec: RosCodec, st: RobotState, odom_from_map: Frame2D, lidar: LidarSpec
@@ -69,6 +74,7 @@ class RobotsOnRos:
         self.sent = dict.fromkeys(robots, 0)  # odometry readings published
         self.got = dict.fromkeys(robots, 0)  # commands heard
         self.command = {r: (0.0, 0.0) for r in robots}
+        self.command_at = dict.fromkeys(robots, -math.inf)  # wall time of the last one
         self.waited_s = 0.0
         self.topics = {r: RosTopics(session, settings, "/" + r) for r in robots}
         twist = RosType.TWIST_STAMPED if settings.cmd_vel_stamped else RosType.TWIST
@@ -87,6 +93,7 @@ class RobotsOnRos:
                 return
             with self.lock:
                 self.command[robot] = command
+                self.command_at[robot] = time.monotonic()
                 self.got[robot] += 1
                 self.lock.notify_all()
         return on_payload
@@ -100,25 +107,32 @@ class RobotsOnRos:
             self.sent[robot] += 1
         self.odom_pubs[robot].put(odom)
 
-    def commands(self, robots: list[str], alive: Callable[[str], bool], lockstep: bool
-                 ) -> dict[str, tuple[float, float]]:
-        """(4) Each robot's command; lockstep: once it answers its last odometry."""
+    def commands(self, robots: list[str], alive: Callable[[str], bool],
+                 tick_wall_s: float | None) -> dict[str, tuple[float, float]]:
+        """(4) Each robot's command once it answers its last odometry: lockstep
+        (``tick_wall_s`` None) waits up to the reply timeout, a paced run up to one
+        tick's wall time, then takes the newest command there is."""
+        lockstep = tick_wall_s is None
         t0 = time.perf_counter()
         with self.lock:
-            if lockstep:
-                def answered() -> bool:
-                    return self.stop.is_set() or all(
-                        self.got[r] >= self.sent[r] or not alive(r) for r in robots)
+            def answered() -> bool:
+                return self.stop.is_set() or all(
+                    self.got[r] >= self.sent[r] or not alive(r) for r in robots)
 
-                if not self.lock.wait_for(answered, timeout=self.reply_timeout_s):
+            ok = self.lock.wait_for(answered, self.reply_timeout_s if lockstep else tick_wall_s)
+            self.waited_s += time.perf_counter() - t0
+            if lockstep:
+                if not ok:
                     late = [r for r in robots if self.got[r] < self.sent[r]]
                     log.warning("no cmd_vel from %s in %.0f s; they stand still",
                                 ", ".join(late), self.reply_timeout_s)
                     for r in late:
                         self.got[r] = self.sent[r]
                         self.command[r] = (0.0, 0.0)
-            self.waited_s += time.perf_counter() - t0
-            return {r: self.command[r] for r in robots}
+                return {r: self.command[r] for r in robots}
+            now = time.monotonic()
+            return {r: self.command[r] if now - self.command_at[r] <= CMD_TIMEOUT_S
+                    else (0.0, 0.0) for r in robots}
 
     def close(self) -> None:
         for s in self.subs:
@@ -126,10 +140,11 @@ class RobotsOnRos:
 
 
 def run_ros_loop(stepper: FleetStepper, robots: RobotsOnRos, agents, coordinator:
-                 CoordinatorPort, lockstep: bool, stopped: Callable[[], bool],
+                 CoordinatorPort, tick_wall_s: float | None, stopped: Callable[[], bool],
                  after_tick: Callable[[FleetStepper], None] | None = None) -> str:
     """Run the loop until the coordinator ends the run (its reason) or ``stopped()``.
-    ``agents`` tells which agents are alive and which have gone (``AgentsOnBus``)."""
+    ``agents`` tells which agents are alive and which have gone (``AgentsOnBus``);
+    ``tick_wall_s``: a paced run's wall time per tick (None: lockstep)."""
     while not stopped():
         stepper.record()  # (1)
         if stepper.batch_due:  # (2)
@@ -147,7 +162,7 @@ def run_ros_loop(stepper: FleetStepper, robots: RobotsOnRos, agents, coordinator
                   if r not in stepper.lost and stepper.states[r].alive]
         for r in moving:  # (3)
             robots.publish(r, stepper.states[r])
-        commands = robots.commands(moving, agents.is_alive, lockstep)  # (4)
+        commands = robots.commands(moving, agents.is_alive, tick_wall_s)  # (4)
         stepper.commands = {r: commands.get(r, (0.0, 0.0)) for r in stepper.robots}
         stepper.step()  # (5)
         if after_tick is not None:
