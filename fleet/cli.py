@@ -255,16 +255,38 @@ def sim(
     scenario_path: ScenarioOption,
     connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
         "tcp/127.0.0.1:7447",
+    robots_only: Annotated[bool, typer.Option(
+        help="Only the robots, as ROS 2 robots (odom, scan, cmd_vel), paced: a stand-in "
+             "for real robots, followed by `fleet track`.")] = False,
 ) -> None:
     """Run the simulator process: robot states on the sim clock, commands in."""
     from fleet.core.fleet_scenario import load_fleet_scenario
-    from fleet.sim.process import run_sim
+    from fleet.sim.process import run_ros_robots, run_sim
 
     _process_setup()
     guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     stop = _stop_on_signals()
-    raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop)))
+    run = run_ros_robots if robots_only else run_sim
+    raise typer.Exit(guarded(lambda: run(scenario, [connect], stop)))
+
+
+@app.command()
+def track(
+    scenario_path: ScenarioOption,
+    connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
+        "tcp/127.0.0.1:7447",
+) -> None:
+    """Follow real ROS 2 robots for the coordinator (in the simulator's place):
+    trajectories from their odometry, each robot starting on its scenario start."""
+    from fleet.core.fleet_scenario import load_fleet_scenario
+    from fleet.track.process import run_track
+
+    _process_setup()
+    guarded(lambda: bus.check_endpoint(connect))
+    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    stop = _stop_on_signals()
+    raise typer.Exit(guarded(lambda: run_track(scenario, [connect], stop)))
 
 
 @app.command()
@@ -423,6 +445,13 @@ def up(
     ros2: Annotated[bool, typer.Option(
         "--ros2", help="Drive every robot through ROS 2 messages over zenoh (odom, scan, "
                        "cmd_vel; the settings file's ros2: section picks the keys).")] = False,
+    real_robots: Annotated[bool, typer.Option(
+        help="The robots are real ROS 2 robots on the zenoh network (implies --ros2): "
+             "no simulator; `fleet track` follows their odometry.  Each robot must stand "
+             "on its start (--starts), facing +x of the map.")] = False,
+    listen: Annotated[str | None, typer.Option(
+        help="Zenoh endpoint the coordinator listens on (default: a free port on "
+             "loopback), e.g. tcp/0.0.0.0:7447 for robots on the network.")] = None,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     from fleet.core.fleet_scenario import (
@@ -435,6 +464,9 @@ def up(
     from fleet.core.fleet_world import build_world, spread_start_poses
     from fleet.run.up import supervise
 
+    if listen is not None:
+        guarded(lambda: bus.check_endpoint(listen))
+    ros2 = ros2 or real_robots
     file_data = guarded(lambda: read_config_file(config)) if config is not None else {}
     if config is not None and isinstance(file_data.get("map"), str):
         file_data["map"] = str(config.parent / file_data["map"])  # relative to the file
@@ -467,6 +499,7 @@ def up(
         ros2=cfg.ros2 or (Ros2Settings() if ros2 else None))
     _interrupt_on_signals()  # from here on, Ctrl-C and SIGTERM stop the fleet
     over = f", over ROS 2 ({scenario.ros2.keys} keys)" if scenario.ros2 else ""
+    over += ", real robots" if real_robots else ""
     err.print(escape(f"fleet of {robots} on {map_path.name}{over}, run record {out_dir}"))
     view_args: list[str] = []
     viewer_proc = web_url = None
@@ -489,7 +522,8 @@ def up(
                             info=f"{msg.coverage_pct:5.1f} %  sim {msg.t:7.1f} s  {modes}")
 
         try:
-            code = supervise(scenario, out_dir, on_progress, view_args or None)
+            code = supervise(scenario, out_dir, on_progress, view_args or None, real_robots,
+                             listen)
         except KeyboardInterrupt:
             code = 130
     if not view_args and recording and (out_dir / "run.json").exists():

@@ -36,7 +36,7 @@ from fleet.core.fleet_scenario import Ros2Settings
 from fleet.core.maps import OccupancyMap
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.ros2.messages import Odom, RosCodec, RosMessageError, RosType
-from fleet.ros2.ros_base import ODOM_STALE_S, RosBase, WallMask, odom_is_stale
+from fleet.ros2.ros_base import ODOM_STALE_S, OdomPose, RosBase, WallMask, odom_is_stale
 from fleet.ros2.ros_bus import RosTopics
 
 log = logging.getLogger("robot_agent")
@@ -70,7 +70,7 @@ class RosDriver:
         self.codec = RosCodec()
         self.decide = decide
         self.stop = stop
-        self.base = RosBase(RobotBase(params), WallMask(occ), ros.start,
+        self.base = RosBase(RobotBase(params), WallMask(occ), OdomPose(ros.start),
                             params.controller.dt_s)
         self.lock = threading.Condition()
         self.pending: Odom | None = None

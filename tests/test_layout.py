@@ -12,7 +12,8 @@ from conftest import REPO
 
 PACKAGES = ("fleet", "robot_agent", "decomposition")
 ROOMS = ("fleet.core", "fleet.sim", "fleet.coordinator", "fleet.view", "fleet.offline",
-         "fleet.run", "fleet.ros2", "fleet.bus", "fleet.cli", "robot_agent", "decomposition")
+         "fleet.run", "fleet.track", "fleet.ros2", "fleet.bus", "fleet.cli", "robot_agent",
+         "decomposition")
 PURE = ("fleet.core", "decomposition", "robot_agent.binn", "robot_agent.planner")
 
 

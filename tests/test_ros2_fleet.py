@@ -5,7 +5,11 @@ rmw_zenoh and zenoh-bridge-ros2dds define."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
 import threading
 
 import msgspec
@@ -25,6 +29,7 @@ from fleet.ros2.grids import grid_frame
 from fleet.ros2.keys import Attachment
 from fleet.ros2.messages import RosType
 from fleet.ros2.ros_bus import RosTopics
+from fleet.run.up import launch, stop_all
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 TWIST_HASH = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
@@ -155,3 +160,38 @@ def test_a_late_subscriber_gets_the_last_grid():
     finally:
         late.close()
         router.close()
+
+
+def test_real_robots_are_followed_from_their_odometry(tmp_path):
+    """`fleet up --real-robots`: no simulator in the fleet; the robots are ROS 2 robots
+    out on the network (here `fleet sim --robots-only`, paced at 10x, which knows no
+    fleet keys), `fleet track` follows their odometry for the coordinator and each agent
+    drives its robot on the wall clock.  The run completes as a simulated one does."""
+    out = tmp_path / "run"
+    scenario = msgspec.structs.replace(scenario_for(out, k=2), ros2=Ros2Settings(),
+                                       speed=10.0)
+    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
+    procs, _ = launch(scenario, out, real_robots=True, endpoint=endpoint)
+    assert "sim" not in procs and "track" in procs
+    with (tmp_path / "robots.log").open("w") as log:
+        robots = subprocess.Popen(
+            [sys.executable, "-m", "fleet.cli", "sim", "--robots-only", "--scenario",
+             str(out / "scenario.json"), "--connect", endpoint],
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        assert procs["coordinator"].wait(timeout=300) == 0
+        for name, p in procs.items():
+            assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+    finally:
+        stop_all(procs)
+        os.killpg(robots.pid, signal.SIGTERM)
+        assert robots.wait(timeout=30) == 0
+    result = check_record(out)
+    record = result["record"]
+    assert record["completed"] is True and result["coverage"] >= 95.0
+    robots_log = (tmp_path / "robots.log").read_text()
+    assert re.search(r"robots stopped at t=\S+ s \(stopped\); 0 contacts", robots_log)
+    logs = "".join((out / f"{n}.log").read_text() for n in procs)
+    assert "tracking 2 ROS 2 robots" in logs and "Traceback" not in logs
+    assert "dropped" not in logs
+    assert no_process_left(str(out / "scenario.json"))

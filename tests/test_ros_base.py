@@ -12,7 +12,14 @@ from conftest import write_map
 from fleet.core.maps import load_map
 from fleet.core.robot_base import EventKind, RobotBase
 from fleet.ros2.messages import Pose2D, RosCodec
-from fleet.ros2.ros_base import Frame2D, RosBase, WallMask, nearest_body, odom_is_stale
+from fleet.ros2.ros_base import (
+    Frame2D,
+    OdomPose,
+    RosBase,
+    WallMask,
+    nearest_body,
+    odom_is_stale,
+)
 from fleet.sim.ros_view import ROS_LIDAR, robot_readings
 from fleet.sim.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
 
@@ -43,7 +50,7 @@ def ros_robot(room, start, obstacles=()):
     sim = Simulator(room, {"a": SimRobot()}, SimConfig(lidar=ROS_LIDAR,
                                                        obstacles=tuple(obstacles)))
     sim.reset(0, {"a": start})
-    return sim, RosBase(RobotBase(), WallMask(room), start)
+    return sim, RosBase(RobotBase(), WallMask(room), OdomPose(start))
 
 
 def test_a_route_along_walls_is_driven_to_its_end_as_a_simulated_base_drives_it(room):
@@ -120,3 +127,24 @@ def test_odometry_is_anchored_on_the_start_and_re_anchored_on_a_pose_estimate(ro
 def test_odometry_goes_stale():
     assert odom_is_stale(None, 5.0)
     assert not odom_is_stale(5.0, 5.4) and odom_is_stale(5.0, 5.6)
+
+
+def test_the_tracker_writes_rows_on_the_fleets_clock():
+    from fleet.track.odom_tracker import OdomTracker
+
+    tracker = OdomTracker({"a": (1.0, 1.0, 0.0), "b": (2.0, 2.0, 0.0)}, dt_s=0.05,
+                          batch_ticks=4)
+    assert tracker.advance([]) == []  # nothing heard: no clock yet
+    tracker.on_pose("a", 100.0, (1.0, 1.0, 0.0))  # the fleet's clock starts here
+    tracker.on_pose("a", 100.17, (1.1, 1.0, 0.0))
+    batches = tracker.advance(["b"])  # rows at 0, .05, .10, .15: one batch of four
+    assert len(batches) == 1 and batches[0].tick == 4 and batches[0].seen == {}
+    assert batches[0].lost == ["b"]
+    assert [row[0] for row in batches[0].rows["a"]] == pytest.approx([0.0, 0.05, 0.1, 0.15])
+    assert batches[0].rows["b"][-1] == (pytest.approx(0.15), 2.0, 2.0, 0.0)  # unheard: start
+    assert batches[0].rows["a"][-1][1] == 1.1  # the newest pose heard
+    tracker.on_pose("zz", 101.0, (0.0, 0.0, 0.0))  # not a robot of the fleet: ignored
+    tracker.on_pose("b", 100.21, (2.5, 2.0, 0.0))
+    assert tracker.advance([]) == [] and tracker.tick == 5  # the row at 0.20 s
+    final = tracker.take_batch([], final=True)
+    assert final.final and final.rows["b"] == [(pytest.approx(0.2), 2.5, 2.0, 0.0)]

@@ -6,8 +6,8 @@ scans (``scan``); it does not follow routes.  This class gives it the robot inte
 (``docs/robot-interface.md``): the same route follower and safety
 (``fleet.core.robot_base.RobotBase``) that simulated bases run, fed from ROS readings:
 
-* the pose: odometry mapped into the map frame by ``map_from_odom``: the first reading
-  is taken to be the robot standing on its ``start`` pose (given on the command line,
+* the pose: odometry mapped into the map frame (``OdomPose``): the first reading is
+  taken to be the robot standing on its ``start`` pose (given on the command line,
   or the scenario's), and a pose estimate such as ``amcl_pose`` re-anchors it
   (T_map_odom = T_map_base * T_odom_base^-1);
 * the proximity stop's nearest body: the nearest return of the latest scan (placed
@@ -120,31 +120,59 @@ def nearest_body(points_robot: np.ndarray, pose: tuple[float, float, float],
 
 
 @dataclass
+class OdomPose:
+    """A robot's odometry placed in the map: its first reading is taken to stand on
+    ``start``; a pose estimate re-anchors it."""
+
+    start: tuple[float, float, float]  # where the robot stands at its first reading (map)
+    map_from_odom: Frame2D | None = None
+    odom: Odom | None = None
+    pose: tuple[float, float, float] | None = None  # map frame [m, m, rad]
+
+    def on_odom(self, odom: Odom) -> tuple[float, float, float]:
+        """The robot's map pose at this reading."""
+        if self.map_from_odom is None:
+            self.map_from_odom = Frame2D.map_from_odom(self.start, (odom.x, odom.y, odom.yaw))
+        self.odom = odom
+        self.pose = self.map_from_odom.apply(odom.x, odom.y, odom.yaw)
+        return self.pose
+
+    def on_pose_estimate(self, estimate: Pose2D) -> None:
+        """A map-frame pose estimate (``amcl_pose``): re-anchor odometry on it, taking
+        the latest odometry as the robot's pose in odom at that moment."""
+        if self.odom is not None:
+            o = self.odom
+            self.map_from_odom = Frame2D.map_from_odom((estimate.x, estimate.y, estimate.yaw),
+                                                       (o.x, o.y, o.yaw))
+            self.pose = self.map_from_odom.apply(o.x, o.y, o.yaw)
+
+
+@dataclass
 class RosBase:
     """A ROS 2 robot behind the robot interface: a RobotBase on odometry and scans."""
 
     base: RobotBase
     walls: WallMask
-    start: tuple[float, float, float]  # where the robot stands at its first reading (map)
+    placed: OdomPose
     dt_s: float = 0.05
-    map_from_odom: Frame2D | None = None
     scan: Scan | None = None
     first_stamp_s: float | None = None
-    odom: Odom | None = None
-    pose: tuple[float, float, float] | None = None  # map frame [m, m, rad]
     near: tuple[float, float] | None = None
     tick: int = 0
     news: bool = False  # the coordinator changed this robot's work
     carry: EventKind | None = None  # found right after an answer: reported next
 
+    @property
+    def pose(self) -> tuple[float, float, float] | None:
+        """The robot's pose in the map [m, m, rad] (None before its first reading)."""
+        return self.placed.pose
+
+    @property
+    def odom(self) -> Odom | None:
+        return self.placed.odom
+
     def on_pose_estimate(self, estimate: Pose2D) -> None:
-        """A map-frame pose estimate (``amcl_pose``): re-anchor odometry on it, taking
-        the latest odometry as the robot's pose in odom at that moment."""
-        if self.odom is not None and self.map_from_odom is not None:
-            self.map_from_odom = Frame2D.map_from_odom(
-                (estimate.x, estimate.y, estimate.yaw), (self.odom.x, self.odom.y,
-                                                         self.odom.yaw))
-            self.pose = self.map_from_odom.apply(self.odom.x, self.odom.y, self.odom.yaw)
+        self.placed.on_pose_estimate(estimate)
 
     def on_scan(self, scan: Scan) -> None:
         self.scan = scan
@@ -153,14 +181,10 @@ class RosBase:
         """The command (v [m/s], omega [rad/s]) for this reading and the event due."""
         if self.first_stamp_s is None:
             self.first_stamp_s = odom.stamp_s
-        if self.map_from_odom is None:
-            self.map_from_odom = Frame2D.map_from_odom(self.start, (odom.x, odom.y, odom.yaw))
-        self.odom = odom
         self.tick = max(self.tick, round((odom.stamp_s - self.first_stamp_s) / self.dt_s))
-        self.pose = self.map_from_odom.apply(odom.x, odom.y, odom.yaw)
-        self.near = (nearest_body(self.scan.points(), self.pose, self.walls)
+        x, y, theta = self.placed.on_odom(odom)
+        self.near = (nearest_body(self.scan.points(), self.placed.pose, self.walls)
                      if self.scan is not None else None)
-        x, y, theta = self.pose
         command, kind = self.base.control(self.tick, x, y, theta, odom.v, odom.omega, 0,
                                           self.near)
         if self.carry is not None:

@@ -26,19 +26,23 @@ VIEWER_FINISH_S = 60.0  # after the coordinator is done, the viewer feed logs it
 
 
 def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
-                  view_args: list[str] | None = None) -> dict[str, list[str]]:
+                  view_args: list[str] | None = None, real_robots: bool = False
+                  ) -> dict[str, list[str]]:
     """The command line of every part; ``view_args`` (e.g. ``["--save", "a.rrd"]``) adds
-    the viewer feed."""
+    the viewer feed; ``real_robots``: the robots are ROS 2 robots out there, followed by
+    the tracker instead of simulated."""
     py = sys.executable
+    world = ["track"] if real_robots else ["sim"]
     parts = {"coordinator": [py, "-m", "fleet.cli", "coordinator", "--scenario",
                              str(scenario_path), "--listen", endpoint],
-             "sim": [py, "-m", "fleet.cli", "sim", "--scenario", str(scenario_path),
-                     "--connect", endpoint]}
+             world[0]: [py, "-m", "fleet.cli", *world, "--scenario", str(scenario_path),
+                        "--connect", endpoint]}
     # ROS 2 robots (scenario ``ros2``): each agent drives its robot on ROS 2 topics; in
     # lockstep on the simulator's clock, paced on the wall clock as on real robots.
     ros = []
     if scenario.ros2 is not None:
-        ros = ["--robot", "ros2", *(["--sim-time"] if scenario.speed is None else [])]
+        lockstep = scenario.speed is None and not real_robots
+        ros = ["--robot", "ros2", *(["--sim-time"] if lockstep else [])]
     for r in scenario.robot_ids:
         parts[r] = [py, "-m", "robot_agent.cli", "run", "--scenario", str(scenario_path),
                     "--id", r, "--connect", endpoint, *ros]
@@ -65,20 +69,23 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 15.0) -> None:
         p.wait()
 
 
-def launch(scenario: FleetScenario, out: Path,
-           view_args: list[str] | None = None) -> tuple[dict[str, subprocess.Popen], str]:
+def launch(scenario: FleetScenario, out: Path, view_args: list[str] | None = None,
+           real_robots: bool = False, endpoint: str | None = None
+           ) -> tuple[dict[str, subprocess.Popen], str]:
     """Write the scenario into ``out`` and start every part; returns (processes, endpoint).
 
-    Each part logs to ``out/<part>.log``.
+    Each part logs to ``out/<part>.log``; the coordinator listens on ``endpoint``
+    (default: a free port on loopback).
     """
     out.mkdir(parents=True, exist_ok=True)
     scenario_path = out / "scenario.json"
     scenario.save(scenario_path)
-    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{bus.free_port()}"
     procs: dict[str, subprocess.Popen] = {}
     env = {**os.environ, bus.PARENT_ENV: str(os.getpid())}
     try:
-        for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args).items():
+        for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args,
+                                       real_robots).items():
             with (out / f"{name}.log").open("w") as log:
                 procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                stdin=subprocess.DEVNULL, env=env,
@@ -90,13 +97,15 @@ def launch(scenario: FleetScenario, out: Path,
 
 
 def supervise(scenario: FleetScenario, out: Path, on_progress=None,
-              view_args: list[str] | None = None) -> int:
+              view_args: list[str] | None = None, real_robots: bool = False,
+              endpoint: str | None = None) -> int:
     """Run the fleet to its end; returns the coordinator's exit code (0 = complete).
 
     A lost agent is the coordinator's business (its work goes to the others); a
     coordinator or simulator that fails ends the run; a viewer feed that fails does not.
     """
-    procs, endpoint = launch(scenario, out, view_args)
+    procs, endpoint = launch(scenario, out, view_args, real_robots, endpoint)
+    world = procs["track" if real_robots else "sim"]
     progress_stop = threading.Event()
     watcher = None
     try:
@@ -112,7 +121,7 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
                     with contextlib.suppress(subprocess.TimeoutExpired):
                         procs["viewer"].wait(VIEWER_FINISH_S)
                 return code
-            if procs["sim"].poll() not in (None, 0):
+            if world.poll() not in (None, 0):
                 stop_all({"coordinator": procs["coordinator"]}, grace_s=10.0)
                 return 3
             time.sleep(0.1)

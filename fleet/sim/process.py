@@ -19,7 +19,7 @@ from dataclasses import replace
 import zenoh
 
 from fleet import bus
-from fleet.core.fleet_scenario import FleetScenario
+from fleet.core.fleet_scenario import FleetScenario, Ros2Settings
 from fleet.core.maps import load_map
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.ros_view import ROS_LIDAR, RobotsOnRos, run_ros_loop
@@ -148,6 +148,11 @@ class CoordinatorOnBus:
     def send(self, msg: bus.TrajectoryMsg) -> None:
         self.pub.put(msg.encode())
 
+    def forget_acks(self) -> None:
+        """Drop the acks heard (a process that does not act on them)."""
+        with self.lock:
+            self.acks.clear()
+
     def ack(self, tick: int) -> bus.AckMsg | None:
         t0 = time.perf_counter()
         self.batches += 1
@@ -237,4 +242,59 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         done.undeclare()
         for s in [*agents.subs, coordinator.sub]:
             s.undeclare()
+    return 0
+
+
+class NoCoordinator:
+    """A CoordinatorPort for robots that do not report to the coordinator."""
+
+    def send(self, msg: bus.TrajectoryMsg) -> None:
+        pass
+
+    def ack(self, tick: int) -> bus.AckMsg | None:
+        return None
+
+
+class EveryoneThere:
+    """The agents as a robot knows them: not at all (commands come or they do not)."""
+
+    def is_alive(self, robot: str) -> bool:
+        return True
+
+    def gone(self) -> list[str]:
+        return []
+
+
+def run_ros_robots(scenario: FleetScenario, connect: list[str], stop: threading.Event,
+                   reply_timeout_s: float = REPLY_TIMEOUT_S) -> int:
+    """``fleet sim --robots-only``: the scenario's robots as ROS 2 robots and nothing
+    else, a stand-in for real robots or another simulator: odometry, scans and cmd_vel
+    on the bus, paced at the scenario's speed (1x when it is ``max``), no fleet keys
+    (no coordinator, no token, no end of run); a robot stands until it is commanded.
+    Runs until a signal."""
+    occ = load_map(scenario.map)
+    robots = scenario.robot_ids
+    ros2 = scenario.ros2 or Ros2Settings()
+    config = sim_config(scenario.sim)
+    if config.lidar is None:
+        config = replace(config, lidar=ROS_LIDAR)
+    sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots}, config)
+    starts = {r: scenario.start(r) for r in robots}
+    stepper = FleetStepper(sim, starts, scenario.seed, counts_answers=False)
+    speed = scenario.speed or 1.0
+    session = bus.open_client(connect, stop, log, what="the router")
+    if session is None:
+        return 130
+    with session:
+        on_ros = RobotsOnRos(session, ros2, robots, starts, config.lidar, reply_timeout_s,
+                             stop)
+        log.info("%d ROS 2 robots (%s keys, domain %d) at %gx real time", len(robots),
+                 ros2.keys, ros2.domain, speed)
+        clock = SimClock(speed)
+        end = run_ros_loop(stepper, on_ros, EveryoneThere(), NoCoordinator(),
+                           config.dt_s / speed, stop.is_set,
+                           lambda s: clock.wait_until(s.sim.t))
+        log.info("robots stopped at t=%.1f s (%s); %d contacts", sim.t, end,
+                 len(sim.collisions))
+        on_ros.close()
     return 0

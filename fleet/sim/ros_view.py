@@ -12,7 +12,7 @@ The loop, one tick as a recipe:
    batch (which counts no answers: ``seen`` is empty);
 3. publish every moving robot's scan, then its odometry;
 4. wait for one ``cmd_vel`` from each of them whose agent is alive, answering that
-   odometry: in lockstep as long as it takes, paced up to one tick's wall time (at 10x
+   odometry: in lockstep as long as it takes, paced up to PACED_REPLY_WAIT_S (at 10x
    real time a millisecond of latency is ten of a real robot's), then take the newest
    command each robot has sent (none for CMD_TIMEOUT_S of wall time: stand still);
 5. step the simulator with those commands (a robot without one stands still).
@@ -42,6 +42,12 @@ SCAN_RANGE_MIN_M = 0.05
 # Paced runs: a robot whose last command is older than this [wall s] stops, as a real
 # base's cmd_vel timeout stops it when its driver falls silent.
 CMD_TIMEOUT_S = 0.5
+# Paced runs wait this long [wall s] for a command answering the last odometry (or a
+# tick's wall time, if longer): a real robot's control loop answers within a fraction
+# of its 50 ms period, which at 10x real time is 5 ms of wall time, less than a busy
+# machine's scheduling delays.
+PACED_REPLY_WAIT_S = 0.05
+SILENT_AFTER = 3  # paced: readings in a row unanswered, then the robot is not waited for
 
 
 def robot_readings(codec: RosCodec, st: RobotState, odom_from_map: Frame2D, lidar: LidarSpec
@@ -75,6 +81,8 @@ class RobotsOnRos:
         self.got = dict.fromkeys(robots, 0)  # commands heard
         self.command = {r: (0.0, 0.0) for r in robots}
         self.command_at = dict.fromkeys(robots, -math.inf)  # wall time of the last one
+        self.silent = dict.fromkeys(robots, 0)  # readings in a row not answered in time
+        self.fresh = dict.fromkeys(robots, False)  # a command came since the last reading
         self.waited_s = 0.0
         self.topics = {r: RosTopics(session, settings, "/" + r) for r in robots}
         twist = RosType.TWIST_STAMPED if settings.cmd_vel_stamped else RosType.TWIST
@@ -95,6 +103,7 @@ class RobotsOnRos:
                 self.command[robot] = command
                 self.command_at[robot] = time.monotonic()
                 self.got[robot] += 1
+                self.fresh[robot] = True
                 self.lock.notify_all()
         return on_payload
 
@@ -105,21 +114,32 @@ class RobotsOnRos:
             self.scan_pubs[robot].put(scan)
         with self.lock:
             self.sent[robot] += 1
+            self.fresh[robot] = False
         self.odom_pubs[robot].put(odom)
 
     def commands(self, robots: list[str], alive: Callable[[str], bool],
                  tick_wall_s: float | None) -> dict[str, tuple[float, float]]:
         """(4) Each robot's command once it answers its last odometry: lockstep
-        (``tick_wall_s`` None) waits up to the reply timeout, a paced run up to one
-        tick's wall time, then takes the newest command there is."""
+        (``tick_wall_s`` None) waits up to the reply timeout, a paced run up to
+        PACED_REPLY_WAIT_S or one tick's wall time, then takes the newest command there
+        is."""
         lockstep = tick_wall_s is None
         t0 = time.perf_counter()
         with self.lock:
-            def answered() -> bool:
-                return self.stop.is_set() or all(
-                    self.got[r] >= self.sent[r] or not alive(r) for r in robots)
+            # Lockstep: every reading is answered (the driver cannot skip one), so count.
+            # Paced: a driver skips readings it is late for; wait for a command newer
+            # than the last reading; a robot whose commands stopped coming is not waited
+            # for until they come again (its driver is gone or frozen).
+            waited = [r for r in robots if lockstep or self.silent[r] < SILENT_AFTER]
 
-            ok = self.lock.wait_for(answered, self.reply_timeout_s if lockstep else tick_wall_s)
+            def has_answer(r: str) -> bool:
+                return self.got[r] >= self.sent[r] if lockstep else self.fresh[r]
+
+            def answered() -> bool:
+                return self.stop.is_set() or all(has_answer(r) or not alive(r) for r in waited)
+
+            wait_s = self.reply_timeout_s if lockstep else max(tick_wall_s, PACED_REPLY_WAIT_S)
+            ok = self.lock.wait_for(answered, wait_s)
             self.waited_s += time.perf_counter() - t0
             if lockstep:
                 if not ok:
@@ -130,6 +150,8 @@ class RobotsOnRos:
                         self.got[r] = self.sent[r]
                         self.command[r] = (0.0, 0.0)
                 return {r: self.command[r] for r in robots}
+            for r in robots:
+                self.silent[r] = 0 if self.fresh[r] else self.silent[r] + 1
             now = time.monotonic()
             return {r: self.command[r] if now - self.command_at[r] <= CMD_TIMEOUT_S
                     else (0.0, 0.0) for r in robots}
