@@ -93,8 +93,9 @@ class Inbox:
         for _key, msg in sorted(items, key=lambda item: item[0]):
             if isinstance(msg, bus.AckMsg):
                 apply_ack(self.brain, msg)
-            else:
-                apply_intent(self.brain, msg, self.ranks[msg.robot])
+            elif not apply_intent(self.brain, msg, self.ranks[msg.robot]):
+                log.warning("%s: refused an intent of %s: %d cells claimed far from "
+                            "(%.2f, %.2f) m", me, msg.robot, len(msg.covered), msg.x, msg.y)
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],

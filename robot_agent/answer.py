@@ -10,12 +10,17 @@ from fleet.bus import AckMsg, EventMsg, IntentMsg, RouteMsg
 from robot_agent.brain import AgentBrain
 
 
-def apply_intent(brain: AgentBrain, msg: IntentMsg, rank: int) -> None:
-    """A peer's intent: its newly covered cells, where it is and where it heads."""
+def apply_intent(brain: AgentBrain, msg: IntentMsg, rank: int) -> bool:
+    """A peer's intent: its newly covered cells, where it is and where it heads.  False
+    (and nothing taken) when it claims cells it cannot have covered from where it says
+    it stands (``FleetWorld.claims_near``): a forged or broken message."""
     if msg.robot == brain.robot:
-        return
+        return True
+    if not brain.world.claims_near(msg.covered, (msg.x, msg.y)):
+        return False
     brain.merge_coverage(msg.covered)
     brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1, rank)
+    return True
 
 
 def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:

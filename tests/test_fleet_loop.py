@@ -7,6 +7,7 @@ import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
+from fleet.bus import IntentMsg
 from fleet.coordinator.completion_book import share_points
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
@@ -16,6 +17,7 @@ from fleet.core.maps import load_map
 from fleet.run.fleet_loop import BrainsInProcess, FleetResult, PolicyInProcess, run_fleet
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
+from robot_agent.answer import apply_intent
 from robot_agent.brain import AgentBrain
 
 
@@ -203,3 +205,66 @@ def test_completion_points_are_shared_evenly(small_world):
     assert max(counts) <= 1.1 * min(counts), counts
     nearest = [min(here, key=lambda r: float(np.hypot(*(here[r] - p[:2])))) for p in points]
     assert max(nearest.count(r) for r in here) > 1.3 * max(counts)  # what it fixes
+
+
+class ForgerInProcess(BrainsInProcess):
+    """The agents of this process, and a stranger who, at ``at_s``, publishes an intent
+    in robot_1's name claiming every cell of the floor from a far corner."""
+
+    def __init__(self, brains, policy, sim, at_s: float) -> None:
+        super().__init__(brains, policy)
+        self.sim, self.at_s, self.sent = sim, at_s, False
+
+    def ask(self, event) -> None:
+        super().ask(event)
+        if not self.sent and self.sim.t >= self.at_s:
+            self.sent = True
+            world = self.policy.world
+            forged = IntentMsg(robot="robot_1", seq=event.seq, tick=event.tick, cell=0,
+                               mode="idle", x=-50.0, y=-50.0,
+                               covered=list(range(world.n_cells)))
+            near = IntentMsg(robot="robot_1", seq=event.seq, tick=event.tick, cell=0,
+                             mode="idle", x=float(world.anchor_xy(0)[0]),
+                             y=float(world.anchor_xy(0)[1]), covered=list(range(500)))
+            for msg in (forged, near):
+                for r, brain in self.brains.items():
+                    if r != "robot_1":
+                        assert not apply_intent(brain, msg, 0)  # refused by every peer
+                self.policy.on_intent(msg)
+
+
+def test_a_forged_intent_marks_nothing_clean(small_world):
+    """A stranger's intent in a robot's name claiming the whole floor (from afar, and
+    from where the robot stood) is refused by the peers and the coordinator, logged,
+    and the run goes on exactly as without it."""
+    occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    runs = []
+    for forger in (False, True):
+        robots = sorted(starts)
+        sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
+        policy = CoordinatorPolicy(world, robots, starts, max_sim_s=5000)
+        brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
+        for r, brain in brains.items():
+            brain.assign(policy.book.cells_of(r), policy.book.revision)
+        agents = (ForgerInProcess(brains, policy, sim, 30.0) if forger
+                  else BrainsInProcess(brains, policy))
+        end = run_lockstep(FleetStepper(sim, starts), agents, PolicyInProcess(policy, brains),
+                           lockstep=True, stopped=lambda: False)
+        runs.append((end, policy))
+    (clean_end, clean), (end, forged) = runs
+    assert end == clean_end == "complete"
+    assert forged.refused == {"robot_1": 2, "robot_2": 0} and clean.refused["robot_1"] == 0
+    assert sum("refused an intent of robot_1" in line for line in forged.log) == 2
+    assert forged.t == clean.t and forged.rows == clean.rows  # nothing changed
+    assert forged.book.coverage_pct == clean.book.coverage_pct
+
+
+def test_claims_lie_within_reach_of_the_claimer(small_world):
+    _, world = small_world
+    x, y = world.anchor_xy(10)
+    assert world.claims_near([10], (x, y)) and world.claims_near([], (x, y))
+    assert world.claims_near([10], (x + 1.4 * world.cell_m, y))
+    assert not world.claims_near([10], (x + 1.6 * world.cell_m, y))
+    assert not world.claims_near([10, world.n_cells], (x, y))  # off the grid
+    assert not world.claims_near([-1], (x, y))

@@ -246,7 +246,8 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     """10,000 seeded bad messages (tests/fuzz_messages.py: random bytes, wrong types,
     out-of-range ids and cells, huge arrays, unknown fields, old schemas, NaN poses,
     other robots' keys) and a few hand-written ones on every key are logged and dropped
-    by every process, and the run ends as a clean run of the same scenario does.  The
+    by every process, an intent forged in robot_1's name claiming the whole floor is
+    refused, and the run ends as a clean run of the same scenario does.  The
     viewer feed joins mid-run (it catches up from the coordinator's history) and sees
     the garbage too.  The clean run is the same command again: lockstep makes both the
     same, byte for byte."""
@@ -276,6 +277,11 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
             for key in keys:
                 for payload in GARBAGE:
                     session.put(key, payload, congestion_control=block)
+            # Well formed, in robot_1's name on its key: the whole floor covered.
+            forged = bus.IntentMsg(robot="robot_1", seq=1, tick=0, cell=0, mode="idle",
+                                   x=-50.0, y=-50.0, covered=list(range(n_cells)))
+            session.put(bus.robot_key(f, "robot_1", "intent"), forged.encode(),
+                        congestion_control=block)
             for key, payload in fuzz:
                 session.put(key, payload, congestion_control=block)
 
@@ -289,6 +295,8 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     assert "Traceback" not in logs
     dropped = (out / "coordinator.log").read_text().count("dropped a message")
     assert dropped == for_coordinator + 2 * len(GARBAGE)  # every one seen, every one dropped
+    for part in ("coordinator", "robot_2"):  # the forged intent, refused by both
+        assert (out / f"{part}.log").read_text().count("refused an intent of robot_1") == 1
     record = check_record(out)["record"]
     assert record["completed"] is True
     check_recording(late, sorted(record["robots"]), record["metrics"]["coverage_pct"], 1e-9)

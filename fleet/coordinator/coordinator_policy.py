@@ -14,6 +14,12 @@ for each batch as an ``AckMsg``:
    a share of the points nobody has reached yet;
 4. the end: every completion point done and every robot idle ("complete"), no new
    coverage for STALL_S with everyone waiting ("stalled"), or the sim-time limit.
+
+Intents are taken with the batch they come with, after its rows: an intent whose
+robot was nowhere near where it says it stands (farther than POSE_REACH_M from every
+row of its last RECENT_ROWS), or which claims cells it cannot have covered from there
+(``FleetWorld.claims_near``), is refused whole and logged; a forged message cannot mark
+the floor clean.
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ from fleet.core.fleet_world import FleetWorld
 REBALANCE_COOLDOWN_S = 5.0  # sim seconds between two re-partitions for idle robots
 STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run is stuck
 QUIET_MODES = ("idle", "waiting")
+POSE_REACH_M = 0.5  # an intent's pose lies this close to one of its robot's rows [m]
+RECENT_ROWS = 600  # rows an intent's pose is checked against (30 s at 50 ms)
 
 
 @dataclass
@@ -51,6 +59,8 @@ class CoordinatorPolicy:
         self.book = CoverageBook(self.world, self.robots, self.method)
         self.rows = {r: [] for r in self.robots}
         self.intents = {}
+        self.pending: list[IntentMsg] = []  # heard, taken with the next batch
+        self.refused = dict.fromkeys(self.robots, 0)
         self.log = []
         self.lost: list[str] = []
         self.bodies: dict[str, tuple[float, float]] = {}  # where lost robots stand [m]
@@ -66,12 +76,35 @@ class CoordinatorPolicy:
         self.book.partition({r: self.world.cell_of(*self.starts[r][:2]) for r in self.robots})
 
     # -- what the coordinator hears ---------------------------------------------------
-    def on_intent(self, msg: IntentMsg) -> list[int]:
-        """An agent's intent: its mode and newly covered cells; returns the new ones."""
-        if msg.robot not in self.rows or msg.robot in self.lost:
-            return []
-        self.intents[msg.robot] = msg
-        return self.book.merge(msg.covered)
+    def on_intent(self, msg: IntentMsg) -> None:
+        """An agent's intent (its mode and newly covered cells), taken with the next
+        batch, once that batch's rows show where its robot was."""
+        if msg.robot in self.rows and msg.robot not in self.lost:
+            self.pending.append(msg)
+
+    def plausible(self, msg: IntentMsg) -> bool:
+        """The intent's robot stood near where the intent says, and its claims lie
+        within reach of there."""
+        rows = self.rows[msg.robot][-RECENT_ROWS:]
+        if not rows:
+            return False
+        xy = np.array(rows)[:, 1:3]
+        near = np.hypot(xy[:, 0] - msg.x, xy[:, 1] - msg.y).min() <= POSE_REACH_M
+        return bool(near) and self.world.claims_near(msg.covered, (msg.x, msg.y))
+
+    def _take_intents(self) -> None:
+        for msg in self.pending:
+            if msg.robot in self.lost:
+                continue
+            if not self.plausible(msg):
+                self.refused[msg.robot] += 1
+                self.log.append(f"t={self.t:.1f} refused an intent of {msg.robot}: "
+                                f"{len(msg.covered)} cells claimed from ({msg.x:.2f}, "
+                                f"{msg.y:.2f}) m, which its trajectory did not come near")
+                continue
+            self.intents[msg.robot] = msg
+            self.book.merge(msg.covered)
+        self.pending = []
 
     def positions(self) -> dict[str, int]:
         """Each alive robot's cell: from its intent, else from its last row."""
@@ -113,6 +146,7 @@ class CoordinatorPolicy:
                 self.t = max(self.t, rows[-1][0])
                 if self.visits is not None:
                     self.visits.passed(np.array(rows)[:, 1:3])
+        self._take_intents()
         ack = AckMsg(tick=batch.tick, revision=self.book.revision)
         self._losses(batch.lost, ack)  # (1)
         alive = [r for r in self.robots if r in self.book.alive]

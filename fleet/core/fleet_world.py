@@ -22,6 +22,10 @@ from fleet.core.maps import MapError, OccupancyMap
 # strays a few millimetres off its path, and touching a wall stops it.
 PLANNING_CLEARANCE_M = 0.01
 BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and this [m]
+# A robot covers a cell standing on its anchor, or within its route's lookahead of it
+# (robot_agent.brain.LOOKAHEAD_M, 0.15 m): a claim of a cell whose anchor lies farther
+# than this many cell edges from where the robot says it stands is not plausible.
+CLAIM_REACH_CELLS = 1.5
 
 
 @dataclass
@@ -74,6 +78,24 @@ class FleetWorld:
         if straighten and len(px) > 2:
             px = shortcut_polyline(self.floor.blocked_padded, px, self.floor.clear_radius_px)
         return self.to_xy(px[1:])
+
+    @property
+    def cell_m(self) -> float:
+        """The edge of a coverage cell [m]."""
+        return float(self.grid.cell_px * self.floor.lattice.resolution_m)
+
+    def claims_near(self, cells: list[int], xy: tuple[float, float]) -> bool:
+        """Every cell of ``cells`` is on the grid and has its anchor within
+        CLAIM_REACH_CELLS cell edges of ``xy`` [m]: what a robot standing there can
+        have covered (an empty claim is plausible)."""
+        ids = np.asarray(cells, dtype=np.int64)
+        if len(ids) == 0:
+            return True
+        if ((ids < 0) | (ids >= self.n_cells)).any():
+            return False
+        anchors = self.to_xy(self.grid.anchors[ids])
+        reach = CLAIM_REACH_CELLS * self.cell_m
+        return bool((np.hypot(anchors[:, 0] - xy[0], anchors[:, 1] - xy[1]) <= reach).all())
 
     def under_body(self, points: np.ndarray, xy: tuple[float, float]) -> np.ndarray:
         """Bool per point of an (N, 2) array [m]: within two radii and BODY_GUARD_M of a
