@@ -255,17 +255,25 @@ def sim(
     scenario_path: ScenarioOption,
     connect: Annotated[str, typer.Option(help="Zenoh endpoint of the coordinator.")] =
         "tcp/127.0.0.1:7447",
+    ros2: Annotated[bool, typer.Option(
+        "--ros2", help="Expose the robots as ROS 2 robots (odom, scan, cmd_vel; the "
+                       "scenario's ros2 settings, else rmw_zenoh keys on domain 0); the "
+                       "agents must run with --robot ros2.")] = False,
     robots_only: Annotated[bool, typer.Option(
         help="Only the robots, as ROS 2 robots (odom, scan, cmd_vel), paced: a stand-in "
              "for real robots, followed by `fleet track`.")] = False,
 ) -> None:
     """Run the simulator process: robot states on the sim clock, commands in."""
-    from fleet.core.fleet_scenario import load_fleet_scenario
+    import msgspec
+
+    from fleet.core.fleet_scenario import Ros2Settings, load_fleet_scenario
     from fleet.sim.process import run_ros_robots, run_sim
 
     _process_setup()
     guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    if ros2 and scenario.ros2 is None:
+        scenario = msgspec.structs.replace(scenario, ros2=Ros2Settings())
     stop = _stop_on_signals()
     run = run_ros_robots if robots_only else run_sim
     raise typer.Exit(guarded(lambda: run(scenario, [connect], stop)))
