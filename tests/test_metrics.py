@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fleet.core.kinematics import DriveLimits
 from fleet.core.metrics import (
     coverage_metrics,
     overlap_pct,
@@ -68,20 +69,31 @@ def test_coverage_and_redundancy_of_a_lawnmower():
     assert m["turns"] == 2
 
 
-def test_timed_trajectory_turns_in_place_and_samples_every_vertex():
-    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]])
-    traj = timed_trajectory(pts, speed_mps=0.5, turn_rate_rps=1.0, dt_s=0.1)
+def test_timed_trajectory_drives_runs_and_turns_within_the_drive_limits():
+    """Rest-to-rest trapezoids, as the point-and-go base drives: accelerate at 0.5 m/s2
+    to 0.3 m/s, brake to a stop where the path turns, turn in place at up to 1.5 rad/s
+    (3 rad/s2); collinear vertices are driven through."""
+    pts = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 0.5], [1.0, 0.6]])
+    traj = timed_trajectory(pts, dt_s=0.01)
     t, xy, theta = traj[:, 0], traj[:, 1:3], traj[:, 3]
-    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 0.1 + 1e-9
-    # 2 s to the corner, pi/2 s turning, 1 s up.
-    assert t[-1] == pytest.approx(2 + np.pi / 2 + 1)
-    for vertex in pts:
-        assert np.min(np.hypot(*(xy - vertex).T)) < 1e-12
-    assert path_length(xy) == pytest.approx(1.5)
-    turning = (t > 2.0 + 1e-9) & (t < 2 + np.pi / 2 - 1e-9)
-    assert np.allclose(xy[turning], [1.0, 0.0])
-    assert np.all(np.diff(theta[turning]) > 0)
+    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 0.01 + 1e-9
+    run_1 = 1.0 / 0.3 + 0.3 / 0.5  # 1 m: cruise between the ramps
+    turn = (np.pi / 2) / 1.5 + 1.5 / 3.0  # a quarter turn
+    run_2 = 0.6 / 0.3 + 0.3 / 0.5
+    assert t[-1] == pytest.approx(run_1 + turn + run_2)
+    for vertex in pts:  # every vertex is a sample: no cut corners
+        assert np.min(np.hypot(*(xy - vertex).T)) < 1e-9
+    assert path_length(xy) == pytest.approx(1.6)
+    v = np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)
+    assert v.max() <= 0.3 + 1e-9
+    mid = np.argmin(np.hypot(*(xy - [0.5, 0.0]).T))
+    assert v[mid - 1] == pytest.approx(0.3)  # through (0.5, 0) at full speed
+    corner = (t > run_1 + 1e-9) & (t < run_1 + turn - 1e-9)
+    assert np.allclose(xy[corner], [1.0, 0.0]) and np.all(np.diff(theta[corner]) > 0)
     assert theta[-1] == pytest.approx(np.pi / 2)
+    # A short run never reaches full speed: a triangle, 2 sqrt(s / a).
+    short = timed_trajectory(np.array([[0.0, 0.0], [0.1, 0.0]]), DriveLimits(), dt_s=0.01)
+    assert short[-1, 0] == pytest.approx(2 * np.sqrt(0.1 / 0.5))
 
 
 def test_trajectories_round_trip_through_csv(tmp_path):

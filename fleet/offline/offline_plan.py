@@ -2,7 +2,8 @@
 
 (1) lay the coverage grid  (2) plan the cell sequence with the BINN planner
 (3) turn it into a collision-free path (string-pulled escapes, a start leg)
-(4) complete the missed floor with detours  (5) time the trajectory  (6) measure.
+(4) complete the missed floor with detours  (5) time the trajectory with the drive
+limits, as the robot base drives it (``fleet.core.trajectory``)  (6) measure.
 
 For the default ``zigzag`` rule, steps (1)-(4) are tried for both sweep axes and two
 lattice offsets, and the path that needs the least repeated floor is kept.
@@ -11,7 +12,7 @@ lattice offsets, and the path that needs the least repeated floor is kept.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from fleet.core.completion import complete_floor, completion_candidates
 from fleet.core.coverage_grid import CoverageGrid, Direction
 from fleet.core.floor import Floor, coverage_grid
 from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
+from fleet.core.kinematics import DriveLimits
 from fleet.core.metrics import coverage_metrics, overlap_pct
 from fleet.core.trajectory import timed_trajectory
 from robot_agent.binn import BinnParams
@@ -149,5 +151,6 @@ def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:
 def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
     """Timed (t, x, y, theta) trajectory of the plan in the map frame."""
     x, y = fl.lattice.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
-    return timed_trajectory(np.column_stack([x, y]), fl.robot.max_speed_mps,
-                            fl.robot.max_turn_rate_rps)
+    limits = replace(DriveLimits(), max_speed_mps=fl.robot.max_speed_mps,
+                     max_turn_rate_rps=fl.robot.max_turn_rate_rps)
+    return timed_trajectory(np.column_stack([x, y]), limits)
