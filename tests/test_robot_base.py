@@ -160,3 +160,21 @@ def test_a_body_beside_does_not_hide_one_ahead(room):
     ahead = MovingObstacle(0.2, ((2.0, 1.0),))
     gap = gap_when_blocked(room, (beside, ahead), 0.6, 3.5, 2.0)
     assert 0.0 < gap < 0.06 + 0.05
+
+
+@pytest.mark.parametrize("person_x", [1.6, 1.8, 2.0, 2.2, 2.4])
+def test_a_person_walking_across_the_lane_is_never_touched(room, person_x):
+    """People cross the robot's lane at 0.4 m/s, one from each side, while another
+    stands farther down the lane: whichever is nearest, the robot is never the one to
+    touch anyone (it holds for a body in front that walks at it or brushes past, and
+    goes on once it has passed)."""
+    crossing = (MovingObstacle(0.2, ((person_x, 2.2), (person_x, 0.2)), 0.4, 0.0),
+                MovingObstacle(0.2, ((person_x + 0.6, 0.2), (person_x + 0.6, 2.2)), 0.4, 1.0),
+                MovingObstacle(0.2, ((4.6, 1.0),)))
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=crossing))
+    sim.reset(0, {"a": (0.6, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(1, np.array([[4.0, 1.0]]), tick=0)
+    events, _ = drive(sim, {"a": base}, 600)
+    assert not sim.collisions
+    assert [k for _, _, k in events] == [EventKind.DONE]

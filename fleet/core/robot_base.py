@@ -6,9 +6,10 @@ the base follows it with the point-and-go controller (``fleet.core.controller``)
 safety, and reports what happened:
 
 * ``DONE``: the last waypoint of the route is reached (within the controller's 2 cm);
-* ``BLOCKED``: a body ahead (+-60 degrees, its surface closer than the guard plus the
-  robot's braking distance) has held the robot for longer than ``stuck_ticks``; the
-  route is dropped;
+* ``BLOCKED``: a body has held the robot (``holds``: one ahead, +-60 degrees, its
+  surface closer than the guard plus the robot's braking distance plus what the body
+  closes in while the robot stops; or one in front, +-90 degrees, touching-close) for
+  longer than ``stuck_ticks``; the route is dropped;
 * ``STUCK``: no progress along the route (towards its current waypoint) for
   ``stuck_ticks``; the route is dropped;
 * ``BUMPED``: the robot touched something while following a route; the route is dropped;
@@ -36,6 +37,8 @@ from fleet.core.controller import ControllerParams, WaypointFollower
 
 GUARD_M = 0.06  # free space kept in front of a robot towards another body [m]
 AHEAD_RAD = math.pi / 3  # a body within this bearing of the heading is ahead [rad]
+SIDE_GAP_M = 0.02  # a body in front (+-90 degrees) this close holds the robot [m]
+JUMP_M = 0.1  # a reading that moved farther than this in a tick is another body [m]
 
 
 class EventKind(StrEnum):
@@ -81,6 +84,9 @@ class RobotBase:
     last_distance: float = math.inf
     last_index: int = 0
     lookahead_m: float = 0.0  # report NEAR_END this close to the route's end [m]; 0: never
+    readings: tuple[tuple[float, float], ...] = ()  # this tick's body offsets [m]
+    last_readings: tuple[tuple[float, float], ...] = ()  # the previous tick's
+    readings_tick: int = -1
 
     def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
                append: bool = False, lookahead_m: float = 0.0) -> None:
@@ -114,31 +120,55 @@ class RobotBase:
         self.follower = None
         self.wake_tick = None
 
-    def _body_ahead(self, theta: float, v: float, near: tuple[float, float] | None) -> bool:
-        """A body's surface (``near``: offset [m] from the robot's centre) within +-60
-        degrees ahead and closer than the guard plus what the robot needs to stop."""
-        if near is None:
-            return False
+    def holds(self, theta: float, v: float, offset: tuple[float, float],
+              before: tuple[tuple[float, float], ...] = ()) -> bool:
+        """A body's surface at ``offset`` [m] from the robot's centre keeps the robot
+        from driving on: within +-60 degrees ahead and closer than the guard plus what
+        the robot needs to stop, counting the distance the body closes in meanwhile
+        (its approach over the last tick, ``before`` holding that tick's readings,
+        beyond what the robot's own motion explains); or touching-close anywhere in
+        front (+-90 degrees: SIDE_GAP_M plus a tick of travel), where driving on would
+        brush a person walking in from the side."""
         p = self.params
         limits = p.controller.limits
-        braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * p.controller.dt_s
-        dx, dy = near
-        return bool(math.hypot(dx, dy) < p.radius_m + p.guard_m + braking
-                    and math.cos(math.atan2(dy, dx) - theta) > math.cos(AHEAD_RAD))
+        dt = p.controller.dt_s
+        dx, dy = offset
+        d = math.hypot(dx, dy)
+        along = math.cos(math.atan2(dy, dx) - theta)
+        if along > 0 and d - p.radius_m < SIDE_GAP_M + abs(v) * dt:
+            return True
+        if along <= math.cos(AHEAD_RAD):
+            return False
+        approach = 0.0
+        if before:
+            px, py = min(before, key=lambda b: math.hypot(b[0] - dx, b[1] - dy))
+            if math.hypot(px - dx, py - dy) < JUMP_M:  # the same body a tick ago
+                approach = max((math.hypot(px, py) - d) / dt - v * along, 0.0)
+        stop_s = abs(v) / limits.max_accel_mps2 + dt
+        braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * dt
+        return bool(d < p.radius_m + p.guard_m + braking + approach * stop_s)
+
+    def _held(self, theta: float, v: float) -> bool:
+        return any(self.holds(theta, v, b, self.last_readings) for b in self.readings)
 
     def _drop(self, kind: EventKind) -> tuple[tuple[float, float], EventKind]:
         self.cancel()
         return (0.0, 0.0), kind
 
     def control(self, tick: int, x: float, y: float, theta: float, v: float, omega: float,
-                collisions: int, near: tuple[float, float] | None
+                collisions: int, near: tuple[float, float] | None,
+                bodies: tuple[tuple[float, float], ...] = ()
                 ) -> tuple[tuple[float, float], EventKind | None]:
         """(command (v [m/s], omega [rad/s]), event or None) for this tick's state.
 
-        ``collisions`` is the robot's contact count so far, ``near`` the offset [m] to the
-        nearest other body (None when nothing is in proximity range)."""
+        ``collisions`` is the robot's contact count so far; ``bodies`` the offsets [m]
+        to the surfaces of the other bodies in proximity range, or, for a sensor with
+        one reading, ``near`` (None when nothing is in range)."""
         bumped = collisions > self.bumps
         self.bumps = collisions
+        if tick != self.readings_tick:  # a new tick (control may run twice in one)
+            self.last_readings, self.readings_tick = self.readings, tick
+            self.readings = bodies or ((near,) if near is not None else ())
         if self.follower is None:
             if self.wake_tick is not None and tick >= self.wake_tick:
                 self.wake_tick = None
@@ -149,7 +179,7 @@ class RobotBase:
         command = self.follower.command(x, y, theta, v, omega)
         if self.follower.done:
             return self._drop(EventKind.DONE)
-        if command[0] > 0 and self._body_ahead(theta, v, near):
+        if command[0] > 0 and self._held(theta, v):
             self.no_progress += 1
             if self.no_progress > self.params.stuck_ticks:
                 return self._drop(EventKind.BLOCKED)

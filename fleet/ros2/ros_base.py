@@ -119,6 +119,33 @@ def nearest_body(points_robot: np.ndarray, pose: tuple[float, float, float],
     return float(offsets[k, 0]), float(offsets[k, 1])
 
 
+SECTOR_RAD = math.pi / 12  # one proximity reading per 15 degrees of the scan
+
+
+def body_offsets(points_robot: np.ndarray, pose: tuple[float, float, float], walls: WallMask,
+                 near_range_m: float = NEAR_RANGE_M) -> tuple[tuple[float, float], ...]:
+    """The proximity readings of a scan: per 15-degree sector, the offset [m] (map
+    frame) from the robot's centre to the nearest return the map does not explain,
+    within ``near_range_m``; nearest first."""
+    if len(points_robot) == 0:
+        return ()
+    d = np.hypot(points_robot[:, 0], points_robot[:, 1])
+    close = d < near_range_m
+    pts, d = points_robot[close], d[close]
+    if len(pts) == 0:
+        return ()
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    offsets = np.column_stack([c * pts[:, 0] - s * pts[:, 1], s * pts[:, 0] + c * pts[:, 1]])
+    body = ~walls.explains(offsets + np.array([x, y]))
+    offsets, pts, d = offsets[body], pts[body], d[body]
+    sector = np.floor(np.arctan2(pts[:, 1], pts[:, 0]) / SECTOR_RAD).astype(np.int64)
+    order = np.lexsort((d, sector))
+    first = order[np.r_[True, np.diff(sector[order]) != 0]] if len(order) else order
+    first = first[np.argsort(d[first])]
+    return tuple((float(offsets[k, 0]), float(offsets[k, 1])) for k in first)
+
+
 @dataclass
 class OdomPose:
     """A robot's odometry placed in the map: its first reading is taken to stand on
@@ -158,6 +185,7 @@ class RosBase:
     scan: Scan | None = None
     first_stamp_s: float | None = None
     near: tuple[float, float] | None = None
+    bodies: tuple[tuple[float, float], ...] = ()
     tick: int = 0
     news: bool = False  # the coordinator changed this robot's work
     carry: EventKind | None = None  # found right after an answer: reported next
@@ -183,10 +211,11 @@ class RosBase:
             self.first_stamp_s = odom.stamp_s
         self.tick = max(self.tick, round((odom.stamp_s - self.first_stamp_s) / self.dt_s))
         x, y, theta = self.placed.on_odom(odom)
-        self.near = (nearest_body(self.scan.points(), self.placed.pose, self.walls)
-                     if self.scan is not None else None)
+        points = self.scan.points() if self.scan is not None else np.zeros((0, 2))
+        self.near = nearest_body(points, self.placed.pose, self.walls)
+        self.bodies = body_offsets(points, self.placed.pose, self.walls)
         command, kind = self.base.control(self.tick, x, y, theta, odom.v, odom.omega, 0,
-                                          self.near)
+                                          self.near, self.bodies)
         if self.carry is not None:
             kind, self.carry = self.carry, None
         if kind is None and self.news and self.base.follower is None:
@@ -203,7 +232,7 @@ class RosBase:
             return 0.0, 0.0
         x, y, theta = self.pose
         command, kind = self.base.control(self.tick, x, y, theta, self.odom.v,
-                                          self.odom.omega, 0, self.near)
+                                          self.odom.omega, 0, self.near, self.bodies)
         if kind is not None:
             self.carry = kind
         return command

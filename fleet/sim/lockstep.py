@@ -128,7 +128,7 @@ class FleetStepper:
                 continue
             base = self.bases[r]
             command, kind = base.control(self.tick, st.x, st.y, st.theta, st.v, st.omega,
-                                         st.collisions, st.nearest)
+                                         st.collisions, st.nearest, st.bodies)
             kind = self.carry.pop(r, None) or kind
             if kind is None and r in self.news and base.follower is None:
                 kind = EventKind.NEWS
@@ -159,7 +159,8 @@ class FleetStepper:
         if now:
             st = self.states[r]
             self.commands[r], kind = base.control(self.tick, st.x, st.y, st.theta, st.v,
-                                                  st.omega, st.collisions, st.nearest)
+                                                  st.omega, st.collisions, st.nearest,
+                                                  st.bodies)
             if kind is not None:
                 self.carry[r] = kind
 

@@ -12,10 +12,11 @@ Each step (fixed dt, default 50 ms) does, in this order:
    image included) or another body at its current place is stopped at contact: the
    robot stops there with zero velocity and a collision event is logged.  Bodies
    therefore never overlap and nothing passes through anything;
-4. odometry (optionally noisy), a proximity reading (the offset from the robot's centre
-   to the nearest point of the nearest other body ahead, within +-60 degrees of the
-   heading and NEAR_RANGE_M, or else of the nearest body around, as a range sensor
-   sees it) and lidar scans (``fleet.sim.lidar``) are taken.  Ahead first: a body
+4. odometry (optionally noisy), proximity readings (the offset from the robot's centre
+   to the nearest point of every other body within NEAR_RANGE_M, ``bodies``, as a
+   range sensor sees them; ``nearest``: the nearest of them ahead, within +-60 degrees
+   of the heading, or else the nearest around) and lidar scans (``fleet.sim.lidar``)
+   are taken.  Ahead first: a body
    beside the robot must not hide one it is driving into (two people crossing the
    bundled map walked into a robot 26 times when the reading was the nearest alone).
 
@@ -113,6 +114,7 @@ class RobotState:
     odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scan: np.ndarray | None = None
     nearest: tuple[float, float] | None = None  # (dx, dy) [m] to the nearest body surface
+    bodies: tuple[tuple[float, float], ...] = ()  # (dx, dy) [m] to every body in range
 
 
 @dataclass(frozen=True)
@@ -372,10 +374,14 @@ class Simulator:
             best, offset = NEAR_RANGE_M, None
             best_ahead, ahead = NEAR_RANGE_M, None
             hx, hy = math.cos(st.theta), math.sin(st.theta)
+            found = []
             for _, cx, cy, r_other in self._bodies_except(rid):
                 dx, dy = cx - st.x, cy - st.y
                 d = math.hypot(dx, dy)
                 gap = d - r_other
+                if gap < NEAR_RANGE_M:
+                    scale = max(gap, 0.0) / max(d, 1e-12)
+                    found.append((gap, (dx * scale, dy * scale)))
                 if gap >= best and gap >= best_ahead:
                     continue
                 scale = max(gap, 0.0) / max(d, 1e-12)
@@ -384,6 +390,7 @@ class Simulator:
                 if gap < best_ahead and (dx * hx + dy * hy) > ahead_cos * max(d, 1e-12):
                     best_ahead, ahead = gap, (dx * scale, dy * scale)
             st.nearest = ahead if ahead is not None else offset
+            st.bodies = tuple(o for _, o in sorted(found))
         spec = self.config.lidar
         if spec is None:
             return
