@@ -44,9 +44,15 @@ def run(map_path: Path, robots: int, out: Path, keys: str | None,
     if real_speed is not None:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
         from fleet.bus import free_port
+        from fleet.core.fleet_world import build_world, spread_start_poses
+        from fleet.core.footprint import RobotSpec
+        from fleet.core.maps import load_map
 
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        cmd += ["--real-robots", "--listen", endpoint, "--speed", str(real_speed)]
+        world = build_world(load_map(map_path), RobotSpec(0.15), "center")
+        starts = ";".join(f"{x},{y}" for x, y, _ in spread_start_poses(world, robots))
+        cmd += ["--real-robots", "--listen", endpoint, "--speed", str(real_speed),
+                "--starts", starts]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -488,6 +488,9 @@ def up(
     robots = cfg.robots
     robot = robot_spec(cfg.robot_radius_m, cfg.coverage_width_m)
     occ = guarded(lambda: load_map(map_path))
+    if real_robots and not cfg.starts:
+        fail("--real-robots needs --starts: where each robot stands (facing +x of the map) "
+             "when the run begins, e.g. --starts '1.0,2.0;3.0,2.0'")
     if cfg.starts:
         poses = [(x, y, 0.0) for x, y in cfg.starts]
         if len(poses) != robots:

@@ -153,6 +153,11 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
                           "'x' is not a zenoh endpoint")
 
 
+def test_real_robots_need_their_starts(tmp_path):
+    proc = fleet("up", "--robots", "2", "--real-robots", "--out", str(tmp_path / "run"))
+    assert_one_line_error(proc, "--real-robots needs --starts")
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--ros-namespace", "/robot 1"], "'/robot 1/odom' is not a ROS 2 topic name"),
     (["--initial-pose", "1,2"], "--initial-pose '1,2': write x,y,theta"),
