@@ -100,9 +100,9 @@ class AgentKilledAt(BrainsInProcess):
         return []
 
 
-def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0, victim: str = "robot_2",
-                          k: int = 3) -> tuple[str, FleetResult]:
-    """A fleet of ``k`` in one process whose ``victim``'s agent is killed at ``at_s``."""
+def run_in_process(occ, world, k: int, make_agents) -> tuple[str, Simulator, CoordinatorPolicy]:
+    """A fleet of ``k`` in one process whose agents are ``make_agents(brains, policy,
+    sim)``; (end, simulator, policy) when it is over."""
     starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, k))}
     robots = sorted(starts)
     sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
@@ -110,9 +110,16 @@ def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0, victim: s
     brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
     for r, brain in brains.items():
         brain.assign(policy.book.cells_of(r), policy.book.revision)
-    agents = AgentKilledAt(brains, policy, sim, victim, at_s, lag_s)
-    end = run_lockstep(FleetStepper(sim, starts), agents, PolicyInProcess(policy, brains),
-                       lockstep=True, stopped=lambda: False)
+    end = run_lockstep(FleetStepper(sim, starts), make_agents(brains, policy, sim),
+                       PolicyInProcess(policy, brains), lockstep=True, stopped=lambda: False)
+    return end, sim, policy
+
+
+def run_with_agent_killed(occ, world, at_s: float, lag_s: float = 5.0, victim: str = "robot_2",
+                          k: int = 3) -> tuple[str, FleetResult]:
+    """A fleet of ``k`` in one process whose ``victim``'s agent is killed at ``at_s``."""
+    end, sim, policy = run_in_process(
+        occ, world, k, lambda b, p, s: AgentKilledAt(b, p, s, victim, at_s, lag_s))
     trajectories = {r: np.array(v, dtype=float).reshape(-1, 4) for r, v in policy.rows.items()}
     return end, FleetResult(trajectories, end == "complete", policy.t, 0.0,
                             policy.book.coverage_pct, len(sim.collisions), policy.repartitions,
@@ -238,21 +245,9 @@ def test_a_forged_intent_marks_nothing_clean(small_world):
     from where the robot stood) is refused by the peers and the coordinator, logged,
     and the run goes on exactly as without it."""
     occ, world = small_world
-    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
-    runs = []
-    for forger in (False, True):
-        robots = sorted(starts)
-        sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
-        policy = CoordinatorPolicy(world, robots, starts, max_sim_s=5000)
-        brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
-        for r, brain in brains.items():
-            brain.assign(policy.book.cells_of(r), policy.book.revision)
-        agents = (ForgerInProcess(brains, policy, sim, 30.0) if forger
-                  else BrainsInProcess(brains, policy))
-        end = run_lockstep(FleetStepper(sim, starts), agents, PolicyInProcess(policy, brains),
-                           lockstep=True, stopped=lambda: False)
-        runs.append((end, policy))
-    (clean_end, clean), (end, forged) = runs
+    clean_end, _, clean = run_in_process(occ, world, 2, lambda b, p, s: BrainsInProcess(b, p))
+    end, _, forged = run_in_process(occ, world, 2,
+                                    lambda b, p, s: ForgerInProcess(b, p, s, 30.0))
     assert end == clean_end == "complete"
     assert forged.refused == {"robot_1": 2, "robot_2": 0} and clean.refused["robot_1"] == 0
     assert sum("refused an intent of robot_1" in line for line in forged.log) == 2

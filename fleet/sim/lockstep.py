@@ -174,21 +174,31 @@ class FleetStepper:
         self.tick += 1
 
 
+def batch_boundary(stepper: FleetStepper, coordinator: CoordinatorPort) -> str:
+    """(2) At a batch boundary: apply the coordinator's ack of the previous batch and
+    hand it this one; the coordinator's end of the run ('' while it goes on)."""
+    if not stepper.batch_due:
+        return ""
+    if stepper.awaiting is not None:
+        ack = coordinator.ack(stepper.awaiting)
+        if ack is not None:
+            stepper.apply_ack(ack)
+            if ack.end:
+                return ack.end
+    coordinator.send(stepper.take_batch())
+    stepper.awaiting = stepper.tick
+    return ""
+
+
 def run_lockstep(stepper: FleetStepper, agents: AgentPort, coordinator: CoordinatorPort,
                  lockstep: bool, stopped: Callable[[], bool],
                  after_tick: Callable[[FleetStepper], None] | None = None) -> str:
     """Run the loop until the coordinator ends the run (its reason) or ``stopped()``."""
     while not stopped():
         stepper.record()  # (1)
-        if stepper.batch_due:  # (2)
-            if stepper.awaiting is not None:
-                ack = coordinator.ack(stepper.awaiting)
-                if ack is not None:
-                    stepper.apply_ack(ack)
-                    if ack.end:
-                        return ack.end
-            coordinator.send(stepper.take_batch())
-            stepper.awaiting = stepper.tick
+        end = batch_boundary(stepper, coordinator)  # (2)
+        if end:
+            return end
         for r in agents.gone():
             stepper.mark_lost(r)
         if not lockstep:

@@ -31,7 +31,7 @@ from fleet.ros2.messages import Odom, RosCodec, RosMessageError, RosType, Scan
 from fleet.ros2.ros_base import Frame2D
 from fleet.ros2.ros_bus import RosTopics
 from fleet.sim.lidar import LidarSpec
-from fleet.sim.lockstep import CoordinatorPort, FleetStepper
+from fleet.sim.lockstep import CoordinatorPort, FleetStepper, batch_boundary
 from fleet.sim.simulator import RobotState
 
 log = logging.getLogger("fleet")
@@ -169,15 +169,9 @@ def run_ros_loop(stepper: FleetStepper, robots: RobotsOnRos, agents, coordinator
     ``tick_wall_s``: a paced run's wall time per tick (None: lockstep)."""
     while not stopped():
         stepper.record()  # (1)
-        if stepper.batch_due:  # (2)
-            if stepper.awaiting is not None:
-                ack = coordinator.ack(stepper.awaiting)
-                if ack is not None:
-                    stepper.apply_ack(ack)
-                    if ack.end:
-                        return ack.end
-            coordinator.send(stepper.take_batch())
-            stepper.awaiting = stepper.tick
+        end = batch_boundary(stepper, coordinator)  # (2)
+        if end:
+            return end
         for r in agents.gone():
             stepper.mark_lost(r)
         moving = [r for r in stepper.robots
