@@ -455,8 +455,8 @@ def up(
                        "cmd_vel; the settings file's ros2: section picks the keys).")] = False,
     real_robots: Annotated[bool, typer.Option(
         help="The robots are real ROS 2 robots on the zenoh network (implies --ros2): "
-             "no simulator; `fleet track` follows their odometry.  Each robot must stand "
-             "on its start (--starts), facing +x of the map.")] = False,
+             "no simulator; `fleet track` follows their odometry.  Each robot's odometry "
+             "must start at its start (--starts), facing +x of the map.")] = False,
     listen: Annotated[str | None, typer.Option(
         help="Zenoh endpoint the coordinator listens on (default: a free port on "
              "loopback), e.g. tcp/0.0.0.0:7447 for robots on the network.")] = None,

@@ -60,7 +60,8 @@ def run(
         "--cmd-vel-stamped/--cmd-vel-twist",
         help="Publish TwistStamped rather than Twist.")] = None,
     initial_pose: Annotated[str | None, typer.Option(
-        help="x,y,theta of the robot in the map at start (default: the scenario's start).")]
+        help="x,y,theta: the map pose of the robot's odometry origin, where it was booted "
+             "or reset (default: the scenario's start).")]
         = None,
     sim_time: Annotated[bool, typer.Option(
         help="Odometry stamps are a simulator's clock: no wall-clock staleness.")] = False,

@@ -49,7 +49,7 @@ class RosRobot:
     Attributes:
         settings: key mapping, domain, distribution, Twist or TwistStamped.
         namespace: the robot's topic namespace, e.g. ``/robot_1``.
-        start: the robot's pose in the map when the agent starts (x [m], y [m], theta [rad]).
+        start: the map pose of the robot's odometry origin (x [m], y [m], theta [rad]).
         sim_time: odometry stamps are a simulator's clock (no wall-clock staleness).
     """
 

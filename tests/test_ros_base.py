@@ -148,3 +148,19 @@ def test_the_tracker_writes_rows_on_the_fleets_clock():
     assert tracker.advance([]) == [] and tracker.tick == 5  # the row at 0.20 s
     final = tracker.take_batch([], final=True)
     assert final.final and final.rows["b"] == [(pytest.approx(0.2), 2.5, 2.0, 0.0)]
+
+
+def test_odometry_heard_late_is_placed_from_the_odom_origin():
+    """The tracker may start listening after an agent has driven its robot: the first
+    reading it hears is not the robot standing on its start, and must not be taken for
+    it (CI once saw every intent of that robot refused as far from its track)."""
+    from fleet.ros2.messages import Odom
+    from fleet.ros2.ros_base import OdomPose
+
+    start = (2.0, 1.0, math.pi / 2)
+    late = OdomPose(start)
+    assert late.on_odom(Odom(30.0, 1.0, 0.0, 0.0, 0.3, 0.0)) == pytest.approx(
+        (2.0, 2.0, math.pi / 2))  # 1 m along odom x: 1 m north of the start
+    early = OdomPose(start)
+    early.on_odom(Odom(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert early.on_odom(Odom(30.0, 1.0, 0.0, 0.0, 0.3, 0.0)) == late.pose

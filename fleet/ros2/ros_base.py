@@ -6,8 +6,8 @@ scans (``scan``); it does not follow routes.  This class gives it the robot inte
 (``docs/robot-interface.md``): the same route follower and safety
 (``fleet.core.robot_base.RobotBase``) that simulated bases run, fed from ROS readings:
 
-* the pose: odometry mapped into the map frame (``OdomPose``): the first reading is
-  taken to be the robot standing on its ``start`` pose (given on the command line,
+* the pose: odometry mapped into the map frame (``OdomPose``): the odom frame's origin
+  is taken to be the robot's ``start`` pose (given on the command line,
   or the scenario's), and a pose estimate such as ``amcl_pose`` re-anchors it
   (T_map_odom = T_map_base * T_odom_base^-1);
 * the proximity stop's nearest body: the nearest return of the latest scan (placed
@@ -148,10 +148,13 @@ def body_offsets(points_robot: np.ndarray, pose: tuple[float, float, float], wal
 
 @dataclass
 class OdomPose:
-    """A robot's odometry placed in the map: its first reading is taken to stand on
-    ``start``; a pose estimate re-anchors it."""
+    """A robot's odometry placed in the map: its odom frame's origin (where odometry
+    reads (0, 0, 0): where the robot was booted or had its odometry reset) is taken to
+    be ``start``; a pose estimate re-anchors it.  Not the robot's first reading heard:
+    a process that starts listening after the robot has moved (the tracker behind an
+    agent that already drives it) would place the robot wrongly."""
 
-    start: tuple[float, float, float]  # where the robot stands at its first reading (map)
+    start: tuple[float, float, float]  # the map pose of the odom frame's origin
     map_from_odom: Frame2D | None = None
     odom: Odom | None = None
     pose: tuple[float, float, float] | None = None  # map frame [m, m, rad]
@@ -159,7 +162,7 @@ class OdomPose:
     def on_odom(self, odom: Odom) -> tuple[float, float, float]:
         """The robot's map pose at this reading."""
         if self.map_from_odom is None:
-            self.map_from_odom = Frame2D.map_from_odom(self.start, (odom.x, odom.y, odom.yaw))
+            self.map_from_odom = Frame2D(*self.start)
         self.odom = odom
         self.pose = self.map_from_odom.apply(odom.x, odom.y, odom.yaw)
         return self.pose

@@ -3,7 +3,7 @@ simulator's place towards the coordinator.
 
 Recipe: (1) load the scenario, declare the world's token (``alive/sim``: the coordinator
 ends the run when it goes) (2) hear every robot's ``odom`` and ``amcl_pose`` on ROS 2
-and place it in the map (``fleet.ros2.ros_base.OdomPose``: its first reading stands on
+and place it in the map (``fleet.ros2.ros_base.OdomPose``: its odom frame's origin is
 its scenario start) (3) wait for the coordinator and the agents (4) as readings come,
 write rows and send each full batch (``fleet.track.odom_tracker``) with the robots
 whose agents have gone, and each robot's state; act on nothing but the end of the run
