@@ -67,7 +67,7 @@ class Listener:
             self.session.close()
 
 
-@pytest.mark.parametrize("keys", list(RosKeys))
+@pytest.mark.parametrize("keys", [RosKeys.RMW_ZENOH])  # ros2dds keys: test_ros_driver.py
 def test_fleet_up_over_ros2_covers_the_floor_through_ros_messages(tmp_path, keys):
     out = tmp_path / "run"
     scenario = msgspec.structs.replace(scenario_for(out, k=2), ros2=Ros2Settings(keys=keys))

@@ -14,6 +14,7 @@ from conftest import write_map
 from rosbags.typesys import Stores, get_typestore
 
 from fleet import bus
+from fleet.core.choices import RosKeys
 from fleet.core.fleet_scenario import Ros2Settings
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind
@@ -73,7 +74,8 @@ def wait_matched(*publishers, deadline_s: float = 10.0) -> None:
         threading.Event().wait(0.01)
 
 
-def make_driver(session, room, sim_time: bool, events: list):
+def make_driver(session, room, sim_time: bool, events: list,
+                settings: Ros2Settings | None = None):
     def decide(event: bus.EventMsg) -> bus.RouteMsg:
         events.append(event)
         if event.kind == EventKind.WAKE:  # drive 1 m along x
@@ -81,14 +83,17 @@ def make_driver(session, room, sim_time: bool, events: list):
                                 waypoints=[(2.0, 1.0)])
         return bus.RouteMsg(robot="robot_1", seq=event.seq, route_id=event.route_id)
 
-    ros = RosRobot(Ros2Settings(), "/robot_1", (1.0, 1.0, 0.0), sim_time)
+    ros = RosRobot(settings or Ros2Settings(), "/robot_1", (1.0, 1.0, 0.0), sim_time)
     return RosDriver(session, "robot_1", ros, room, BaseParams(), decide, threading.Event())
 
 
-def test_one_command_per_reading_and_bad_payloads_are_dropped(link, room, caplog):
+@pytest.mark.parametrize("keys", list(RosKeys))
+def test_one_command_per_reading_and_bad_payloads_are_dropped(link, room, caplog, keys):
+    """For either key mapping (the robot plays rmw_zenoh or zenoh-bridge-ros2dds)."""
     events: list[bus.EventMsg] = []
-    driver = make_driver(link[0], room, True, events)
-    robot = Robot(link[1], Ros2Settings())
+    settings = Ros2Settings(keys=keys)
+    driver = make_driver(link[0], room, True, events, settings)
+    robot = Robot(link[1], settings)
     codec = RosCodec()
     driver.start()
     try:
