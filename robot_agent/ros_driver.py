@@ -35,7 +35,7 @@ from fleet import bus
 from fleet.core.fleet_scenario import Ros2Settings
 from fleet.core.maps import OccupancyMap
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
-from fleet.ros2.messages import Odom, RosCodec, RosMessageError, RosType
+from fleet.ros2.messages import Odom, RosCodec, RosType, decoded
 from fleet.ros2.ros_base import ODOM_STALE_S, OdomPose, RosBase, WallMask, odom_is_stale
 from fleet.ros2.ros_bus import RosTopics
 
@@ -114,11 +114,7 @@ class RosDriver:
 
     # -- callbacks (zenoh threads): decode, check, hand over ------------------------------
     def _decoded(self, topic: str, decode, payload: bytes):
-        try:
-            return decode(payload)
-        except RosMessageError as exc:
-            log.warning("%s%s: dropped: %s", self.ros.namespace, "/" + topic, exc)
-            return None
+        return decoded(decode, payload, f"{self.ros.namespace}/{topic}", log)
 
     def _on_odom(self, payload: bytes) -> None:
         odom = self._decoded("odom", self.codec.decode_odometry, payload)

@@ -17,7 +17,7 @@ from fleet.ros2.ros_base import (
     OdomPose,
     RosBase,
     WallMask,
-    nearest_body,
+    body_offsets,
     odom_is_stale,
 )
 from fleet.sim.ros_view import ROS_LIDAR, robot_readings
@@ -94,18 +94,19 @@ def test_a_body_on_the_route_holds_the_robot_short_of_it_then_blocks(room):
     assert 0.0 < gap < 0.2 and not sim.collisions
 
 
-def test_the_nearest_body_is_what_the_map_does_not_explain(room):
+def test_the_bodies_are_what_the_map_does_not_explain(room):
     walls = WallMask(room)
     pose = (1.0, 0.3, 0.0)  # 5 cm of air between the robot and the wall at y = 0.1
     wall_points = np.array([[0.0, -0.2], [0.5, -0.2], [-0.5, -0.2]])  # the wall below
-    assert nearest_body(wall_points, pose, walls) is None
-    body_ahead = np.array([[0.6, 0.1]])
+    assert body_offsets(wall_points, pose, walls) == ()
+    body_ahead = np.array([[0.6, 0.1], [0.62, 0.1]])  # two returns, one sector
     body_beside = np.array([[0.0, 0.35]])
-    found = nearest_body(np.vstack([wall_points, body_beside, body_ahead]), pose, walls)
-    assert found == pytest.approx((0.6, 0.1))  # ahead wins over a nearer body beside
-    assert nearest_body(body_beside, (1.0, 0.3, math.pi / 2), walls) == pytest.approx(
-        (-0.35, 0.0))  # robot frame turned to the map frame
-    assert nearest_body(np.array([[1.5, 0.0]]), pose, walls) is None  # out of range
+    found = body_offsets(np.vstack([wall_points, body_beside, body_ahead]), pose, walls)
+    # One per sector, nearest first.
+    assert np.allclose(found, [(0.0, 0.35), (0.6, 0.1)]) and len(found) == 2
+    turned = body_offsets(body_beside, (1.0, 0.3, math.pi / 2), walls)
+    assert np.allclose(turned, [(-0.35, 0.0)])  # robot frame turned to the map frame
+    assert body_offsets(np.array([[1.5, 0.0]]), pose, walls) == ()  # out of range
 
 
 def test_odometry_is_anchored_on_the_start_and_re_anchored_on_a_pose_estimate(room):

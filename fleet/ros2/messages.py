@@ -15,11 +15,15 @@ one line, so a process can log and drop it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TypeVar
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
+
+T = TypeVar("T")
 
 
 class RosType(StrEnum):
@@ -81,6 +85,16 @@ class Pose2D:
     y: float
     yaw: float
     frame_id: str = "map"
+
+
+def decoded(decode: Callable[[bytes], T], payload: bytes, where: str, log) -> T | None:
+    """``decode(payload)``, or None after one warning naming ``where`` (a topic) and
+    what is wrong: a bad payload is logged and dropped."""
+    try:
+        return decode(payload)
+    except RosMessageError as exc:
+        log.warning("%s: dropped: %s", where, exc)
+        return None
 
 
 def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:

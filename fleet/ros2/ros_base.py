@@ -10,10 +10,10 @@ scans (``scan``); it does not follow routes.  This class gives it the robot inte
   is taken to be the robot's ``start`` pose (given on the command line,
   or the scenario's), and a pose estimate such as ``amcl_pose`` re-anchors it
   (T_map_odom = T_map_base * T_odom_base^-1);
-* the proximity stop's nearest body: the nearest return of the latest scan (placed
-  with the pose of the newest odometry) that the static map does not explain (farther
-  than ``WALL_MARGIN_M`` plus a pixel diagonal from every blocked pixel), ahead
-  (+-60 degrees) first; walls the planner drives along are not bodies;
+* the proximity stop's bodies: per 15-degree sector of the latest scan (placed with the
+  pose of the newest odometry), the nearest return that the static map does not
+  explain (farther than ``WALL_MARGIN_M`` plus a pixel diagonal from every blocked
+  pixel); walls the planner drives along are not bodies;
 * the tick: the odometry stamp in control periods since the first reading, so that
   holds (``wake_ticks``) and timeouts count the robot's time (sim time under a
   simulator).
@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from fleet.core.kinematics import wrap_angle
 from fleet.core.maps import OccupancyMap
-from fleet.core.robot_base import AHEAD_RAD, EventKind, RobotBase
+from fleet.core.robot_base import EventKind, RobotBase
 from fleet.ros2.messages import Odom, Pose2D, Scan
 
 NEAR_RANGE_M = 1.0  # scan returns farther than this are not a proximity reading [m]
@@ -90,33 +90,6 @@ class WallMask:
         out = np.ones(len(xy), dtype=bool)
         out[inside] = self.distance_m[i[inside], j[inside]] <= self.tolerance_m
         return out
-
-
-def nearest_body(points_robot: np.ndarray, pose: tuple[float, float, float],
-                 walls: WallMask, near_range_m: float = NEAR_RANGE_M
-                 ) -> tuple[float, float] | None:
-    """The offset [m] (map frame) from the robot's centre to the nearest scan return
-    (``points_robot``, (N, 2) in the robot's frame) that is not a mapped wall: the
-    nearest within +-60 degrees ahead, else the nearest around; None if none is
-    within ``near_range_m``."""
-    if len(points_robot) == 0:
-        return None
-    d = np.hypot(points_robot[:, 0], points_robot[:, 1])
-    close = d < near_range_m
-    if not close.any():
-        return None
-    pts, d = points_robot[close], d[close]
-    x, y, yaw = pose
-    c, s = math.cos(yaw), math.sin(yaw)
-    offsets = np.column_stack([c * pts[:, 0] - s * pts[:, 1], s * pts[:, 0] + c * pts[:, 1]])
-    body = ~walls.explains(offsets + np.array([x, y]))
-    if not body.any():
-        return None
-    offsets, pts, d = offsets[body], pts[body], d[body]
-    ahead = pts[:, 0] > math.cos(AHEAD_RAD) * d
-    pick = np.nonzero(ahead)[0] if ahead.any() else np.arange(len(d))
-    k = pick[np.argmin(d[pick])]
-    return float(offsets[k, 0]), float(offsets[k, 1])
 
 
 SECTOR_RAD = math.pi / 12  # one proximity reading per 15 degrees of the scan
@@ -187,7 +160,6 @@ class RosBase:
     dt_s: float = 0.05
     scan: Scan | None = None
     first_stamp_s: float | None = None
-    near: tuple[float, float] | None = None
     bodies: tuple[tuple[float, float], ...] = ()
     tick: int = 0
     news: bool = False  # the coordinator changed this robot's work
@@ -215,10 +187,9 @@ class RosBase:
         self.tick = max(self.tick, round((odom.stamp_s - self.first_stamp_s) / self.dt_s))
         x, y, theta = self.placed.on_odom(odom)
         points = self.scan.points() if self.scan is not None else np.zeros((0, 2))
-        self.near = nearest_body(points, self.placed.pose, self.walls)
         self.bodies = body_offsets(points, self.placed.pose, self.walls)
         command, kind = self.base.control(self.tick, x, y, theta, odom.v, odom.omega, 0,
-                                          self.near, self.bodies)
+                                          None, self.bodies)
         if self.carry is not None:
             kind, self.carry = self.carry, None
         if kind is None and self.news and self.base.follower is None:
@@ -235,7 +206,7 @@ class RosBase:
             return 0.0, 0.0
         x, y, theta = self.pose
         command, kind = self.base.control(self.tick, x, y, theta, self.odom.v,
-                                          self.odom.omega, 0, self.near, self.bodies)
+                                          self.odom.omega, 0, None, self.bodies)
         if kind is not None:
             self.carry = kind
         return command

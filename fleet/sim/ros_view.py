@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 
 from fleet.core.fleet_scenario import Ros2Settings
-from fleet.ros2.messages import Odom, RosCodec, RosMessageError, RosType, Scan
+from fleet.ros2.messages import Odom, RosCodec, RosType, Scan, decoded
 from fleet.ros2.ros_base import Frame2D
 from fleet.ros2.ros_bus import RosTopics
 from fleet.sim.lidar import LidarSpec
@@ -94,10 +94,9 @@ class RobotsOnRos:
 
     def _on_command(self, robot: str) -> Callable[[bytes], None]:
         def on_payload(payload: bytes) -> None:
-            try:
-                command = self.codec.decode_twist(payload, self.settings.cmd_vel_stamped)
-            except RosMessageError as exc:
-                log.warning("%s/cmd_vel: dropped: %s", robot, exc)
+            command = decoded(lambda raw: self.codec.decode_twist(
+                raw, self.settings.cmd_vel_stamped), payload, f"{robot}/cmd_vel", log)
+            if command is None:
                 return
             with self.lock:
                 self.command[robot] = command

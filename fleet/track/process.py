@@ -17,7 +17,7 @@ import threading
 
 from fleet import bus
 from fleet.core.fleet_scenario import FleetScenario, Ros2Settings
-from fleet.ros2.messages import RosCodec, RosMessageError, RosType
+from fleet.ros2.messages import RosCodec, RosType, decoded
 from fleet.ros2.ros_base import OdomPose
 from fleet.ros2.ros_bus import RosTopics
 from fleet.sim.process import AgentsOnBus, CoordinatorOnBus
@@ -50,10 +50,8 @@ def run_track(scenario: FleetScenario, connect: list[str], stop: threading.Event
 
         def on_odom(robot: str):
             def on_payload(payload: bytes) -> None:
-                try:
-                    odom = codec.decode_odometry(payload)
-                except RosMessageError as exc:
-                    log.warning("/%s/odom: dropped: %s", robot, exc)
+                odom = decoded(codec.decode_odometry, payload, f"/{robot}/odom", log)
+                if odom is None:
                     return
                 with lock:
                     tracker.on_pose(robot, odom.stamp_s, placed[robot].on_odom(odom))
@@ -62,10 +60,8 @@ def run_track(scenario: FleetScenario, connect: list[str], stop: threading.Event
 
         def on_pose(robot: str):
             def on_payload(payload: bytes) -> None:
-                try:
-                    estimate = codec.decode_pose(payload)
-                except RosMessageError as exc:
-                    log.warning("/%s/amcl_pose: dropped: %s", robot, exc)
+                estimate = decoded(codec.decode_pose, payload, f"/{robot}/amcl_pose", log)
+                if estimate is None:
                     return
                 with lock:
                     placed[robot].on_pose_estimate(estimate)
