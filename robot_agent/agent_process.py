@@ -4,10 +4,12 @@ Recipe: (1) lay the world from the scenario (2) subscribe: its base's events, pe
 intents, the coordinator's acks, the end (3) wait for the coordinator's ready token,
 fetch the region and the coverage so far, declare its liveliness token (4) answer each
 event: wait for the peer intents and acks the event counts (``seen``, ``acked``; see
-``fleet.bus``), apply them and nothing newer, decide, publish the intent, then the route.
+``fleet.bus``), apply them and nothing newer, decide, publish the route, then the intent
+(the simulator goes on while the peers take the intent in: their barriers wait for it).
 
-An event whose barrier is already met (in lockstep, always: what it counts was sent
-first on the same links) is answered on the callback thread that brought it; any other
+An event whose barrier is already met (in lockstep, nearly always: a peer's intent
+leaves right after its route, and the event that counts it needs the simulator's round
+trip first) is answered on the callback thread that brought it; any other
 goes to the main thread, which waits for it, so a callback never waits for a message
 that has to come through a callback.  Bad messages are logged and dropped.
 """
@@ -122,37 +124,39 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 
         work = threading.Lock()  # one decision at a time, in the order events came
-        stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0}
+        stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0, "waited": 0}
 
         def answer(heard_at: float, event: bus.EventMsg) -> None:
-            """(4) Decide on an event and publish the intent, then the route."""
+            """(4) Decide on an event and publish the route, then the intent."""
             inbox.apply_until(event, stop)
             t0 = time.perf_counter()
             intent, route = respond(brain, event)
             stats["spent"] += time.perf_counter() - t0
             with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
-                intent_pub.put(intent.encode())
                 route_pub.put(route.encode())
+                intent_pub.put(intent.encode())
             stats["turnaround"] += time.perf_counter() - heard_at
             stats["answered"] += 1
             n = stats["answered"]
             if n % 500 == 0:
-                log.info("%s: %d events, %.3f ms deciding, %.3f ms from event to answer",
-                         robot, n, 1e3 * stats["spent"] / n, 1e3 * stats["turnaround"] / n)
+                log.info("%s: %d events (%d waited for peers), %.3f ms deciding, %.3f ms from "
+                         "event to answer", robot, n, stats["waited"], 1e3 * stats["spent"] / n,
+                         1e3 * stats["turnaround"] / n)
 
         def on_event(sample) -> None:
             msg = bus.decode_sample(sample, bus.EventMsg, log, ctx)
             if msg is None or msg.robot != robot:
                 return
             heard_at = time.perf_counter()
-            # In lockstep what an event counts has come before it (it was sent first, on
-            # the same links): answer here, saving the hand-over to the main thread.  An
-            # event that must wait goes to the main thread, so no callback ever waits.
+            # In lockstep what an event counts has nearly always come before it: answer
+            # here, saving the hand-over to the main thread.  An event that must wait
+            # goes to the main thread, so no callback ever waits.
             with work:
                 if stats["queued"] == 0 and inbox.ready(msg):
                     answer(heard_at, msg)
                     return
                 stats["queued"] += 1
+                stats["waited"] += 1
                 events.put((heard_at, msg))
 
         def on_intent(sample) -> None:
