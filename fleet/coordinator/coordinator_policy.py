@@ -24,6 +24,7 @@ the floor clean.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,11 +87,10 @@ class CoordinatorPolicy:
         """The intent's robot stood near where the intent says, and its claims lie
         within reach of there."""
         rows = self.rows[msg.robot][-RECENT_ROWS:]
-        if not rows:
-            return False
-        xy = np.array(rows)[:, 1:3]
-        near = np.hypot(xy[:, 0] - msg.x, xy[:, 1] - msg.y).min() <= POSE_REACH_M
-        return bool(near) and self.world.claims_near(msg.covered, (msg.x, msg.y))
+        # Newest first: an honest intent names about where its robot is now.
+        near = any(math.hypot(row[1] - msg.x, row[2] - msg.y) <= POSE_REACH_M
+                   for row in reversed(rows))
+        return near and self.world.claims_near(msg.covered, (msg.x, msg.y))
 
     def _take_intents(self) -> None:
         for msg in self.pending:

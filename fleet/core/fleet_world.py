@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -66,6 +67,14 @@ class FleetWorld:
     def anchor_xy(self, cell: int) -> np.ndarray:
         return self.to_xy(self.grid.anchors[cell][None, :])[0]
 
+    @cached_property
+    def anchors_xy(self) -> np.ndarray:
+        """Every cell's anchor [m], (n_cells, 2): peers' claims are checked against
+        them at every intent."""
+        xy = self.to_xy(self.grid.anchors)
+        xy.setflags(write=False)
+        return xy
+
     def route_xy(self, cells: list[int], straighten: bool) -> np.ndarray:
         """Waypoints [m] through the moves cells[0] -> cells[1] -> ... (cells[0] excluded).
 
@@ -93,7 +102,7 @@ class FleetWorld:
             return True
         if ((ids < 0) | (ids >= self.n_cells)).any():
             return False
-        anchors = self.to_xy(self.grid.anchors[ids])
+        anchors = self.anchors_xy[ids]
         reach = CLAIM_REACH_CELLS * self.cell_m
         return bool((np.hypot(anchors[:, 0] - xy[0], anchors[:, 1] - xy[1]) <= reach).all())
 
@@ -106,7 +115,7 @@ class FleetWorld:
 
     def cells_under_body(self, xy: tuple[float, float]) -> np.ndarray:
         """Cells whose anchor is under a standing body at ``xy`` [m] (bool mask)."""
-        return self.under_body(self.to_xy(self.grid.anchors), xy)
+        return self.under_body(self.anchors_xy, xy)
 
     def lattice_with_bodies(self, bodies: list[tuple[float, float]]
                             ) -> tuple[np.ndarray, np.ndarray]:

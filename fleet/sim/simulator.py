@@ -370,12 +370,16 @@ class Simulator:
 
     def _sense(self) -> None:
         ahead_cos = math.cos(AHEAD_RAD)
-        for rid, st in self.states.items():
+        everyone = [(rid, st.x, st.y, self._radius[rid]) for rid, st in self.states.items()]
+        everyone += self._obstacles_now  # nobody moves while the robots sense
+        for k, st in enumerate(self.states.values()):
             best, offset = NEAR_RANGE_M, None
             best_ahead, ahead = NEAR_RANGE_M, None
             hx, hy = math.cos(st.theta), math.sin(st.theta)
             found = []
-            for _, cx, cy, r_other in self._bodies_except(rid):
+            for j, (_, cx, cy, r_other) in enumerate(everyone):
+                if j == k:
+                    continue
                 dx, dy = cx - st.x, cy - st.y
                 d = math.hypot(dx, dy)
                 gap = d - r_other
