@@ -392,6 +392,11 @@ class AgentBrain:
                 self.resume = None
             else:
                 self.resume = self.pending_resume
+        elif event == EventKind.WAKE and self.driving:
+            # The base stands without a route: the answer that gave it one never came
+            # (lost with a restarted coordinator, the router).  Plan on from here.
+            self.driving = self.early = False
+            self.target, self.route = -1, []
         elif self.driving:
             # News while a route is out: the base goes on with it.
             return Decision(np.zeros((0, 2)), 0, newly, append=True)

@@ -62,6 +62,9 @@ class BrainsInProcess:
     def arrived(self) -> list[RouteMsg]:
         return []
 
+    def overdue(self) -> list[str]:
+        return []
+
     def gone(self) -> list[str]:
         return []
 

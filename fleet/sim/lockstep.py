@@ -48,6 +48,10 @@ class AgentPort(Protocol):
     def arrived(self) -> list[RouteMsg]:
         """Answers that came in since the last call (paced runs)."""
 
+    def overdue(self) -> list[str]:
+        """Robots whose latest question has had no answer for long (paced runs: it was
+        lost, with a router that died); each is reported once per question."""
+
     def gone(self) -> list[str]:
         """Robots whose agents have gone since the last call."""
 
@@ -204,6 +208,9 @@ def run_lockstep(stepper: FleetStepper, agents: AgentPort, coordinator: Coordina
         if not lockstep:
             for route in agents.arrived():
                 stepper.take(route, now=False)
+            for r in agents.overdue():
+                if r not in stepper.lost:
+                    stepper.no_answer(r)  # it stands and asks again
         for r, kind in stepper.due():  # (3)
             event = stepper.event(r, kind)
             agents.ask(event)  # (4)
