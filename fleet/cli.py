@@ -229,25 +229,37 @@ ScenarioOption = Annotated[Path, typer.Option("--scenario", help="Fleet scenario
 
 @app.command()
 def coordinator(
-    scenario_path: ScenarioOption,
+    scenario_path: Annotated[Path | None, typer.Option(
+        "--scenario", help="Fleet scenario JSON (with --resume: the run's own).")] = None,
     listen: Annotated[str, typer.Option(help="Zenoh endpoint to listen on.")] =
         "tcp/127.0.0.1:7447",
+    resume: Annotated[Path | None, typer.Option(
+        help="Take over a run whose coordinator died: replay RUN_DIR/journal.jsonl, "
+             "then go on (listen where the dead one did).", metavar="RUN_DIR")] = None,
 ) -> None:
-    """Run the fleet coordinator (the zenoh router): regions, coverage map, run record."""
+    """Run the fleet coordinator (the zenoh router): regions, coverage map, run record.
+
+    It journals what it acts on into the run directory (the scenario's ``out``), so that
+    ``--resume`` can take over the run if it dies; `fleet up` does that by itself."""
     from fleet.coordinator.fleet_record import write_fleet_record
     from fleet.coordinator.process import run_coordinator
     from fleet.core.fleet_scenario import load_fleet_scenario
 
     _process_setup()
     guarded(lambda: bus.check_endpoint(listen))
-    scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    if scenario_path is None and resume is None:
+        fail("give --scenario FILE, or --resume RUN_DIR to take over a run")
+    path = scenario_path or resume / "scenario.json"
+    scenario = guarded(lambda: load_fleet_scenario(path))
+    run_dir = resume or Path(scenario.out)
+    guarded(lambda: run_dir.mkdir(parents=True, exist_ok=True))
     stop = _stop_on_signals()
 
     def record(world, trajectories, book, completed, t):
-        write_fleet_record(Path(scenario.out), scenario, world, trajectories, book,
-                           completed, t)
+        write_fleet_record(run_dir, scenario, world, trajectories, book, completed, t)
 
-    raise typer.Exit(guarded(lambda: run_coordinator(scenario, [listen], stop, record)))
+    raise typer.Exit(guarded(lambda: run_coordinator(scenario, [listen], stop, record,
+                                                     run_dir, resume is not None)))
 
 
 @app.command()

@@ -16,6 +16,7 @@ that has to come through a callback.  Bad messages are logged and dropped.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -36,6 +37,9 @@ from robot_agent.brain import AgentBrain
 from robot_agent.ros_driver import RosDriver, RosRobot
 
 log = logging.getLogger("robot_agent")
+# Intents kept to send again when a restarted coordinator (the router) comes back: those
+# in flight when it died were lost on the way to it and to the peers (who take each once).
+RESEND_INTENTS = 256
 
 
 class Inbox:
@@ -51,13 +55,22 @@ class Inbox:
         self.acks: list[bus.AckMsg] = []
         self.heard = dict.fromkeys(ranks, 0)
         self.last_ack = -1
+        # Messages come again after a coordinator restart (agents send their recent
+        # intents again, the coordinator its last ack): each is taken once, and an
+        # intent older than what was applied gives only its covered cells.
+        self.applied = dict.fromkeys(ranks, 0)  # the highest seq applied per robot
+        self.late: list[bus.IntentMsg] = []
 
     def add(self, msg: bus.IntentMsg | bus.AckMsg) -> None:
         with self.lock:
             if isinstance(msg, bus.AckMsg):
+                if msg.tick <= self.last_ack:
+                    return  # acks come in order: this one was had
                 self.acks.append(msg)
-                self.last_ack = max(self.last_ack, msg.tick)
-            else:
+                self.last_ack = msg.tick
+            elif msg.seq <= self.applied[msg.robot]:
+                self.late.append(msg)
+            elif not any(i.robot == msg.robot and i.seq == msg.seq for i in self.intents):
                 self.intents.append(msg)
                 self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
             self.lock.notify_all()
@@ -89,6 +102,12 @@ class Inbox:
             due = [i for i in self.intents if i.seq <= limit(i.robot)]
             self.acks = [a for a in self.acks if a.tick > acked]
             self.intents = [i for i in self.intents if i.seq > limit(i.robot)]
+            late, self.late = self.late, []
+            for i in due:
+                self.applied[i.robot] = max(self.applied[i.robot], i.seq)
+        for msg in late:  # where that peer was is old news; what it covered is not
+            if self.brain.world.claims_near(msg.covered, (msg.x, msg.y)):
+                self.brain.merge_coverage(msg.covered)
         # An ack of tick j takes effect before the intents of tick j (see the class doc).
         items = [((a.tick, 0, 0), a) for a in due_acks] + \
                 [((i.tick, 1, i.seq), i) for i in due]
@@ -124,6 +143,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 
         work = threading.Lock()  # one decision at a time, in the order events came
+        recent: collections.deque[bytes] = collections.deque(maxlen=RESEND_INTENTS)
         stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0, "waited": 0}
 
         def answer(heard_at: float, event: bus.EventMsg) -> None:
@@ -132,9 +152,11 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             t0 = time.perf_counter()
             intent, route = respond(brain, event)
             stats["spent"] += time.perf_counter() - t0
+            payload = intent.encode()
+            recent.append(payload)
             with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
                 route_pub.put(route.encode())
-                intent_pub.put(intent.encode())
+                intent_pub.put(payload)
             stats["turnaround"] += time.perf_counter() - heard_at
             stats["answered"] += 1
             n = stats["answered"]
@@ -176,9 +198,29 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             with work:
                 inbox.apply_until(event, stop)  # no barrier: everything heard so far
                 intent, route = respond(brain, event)
+                payload = intent.encode()
+                recent.append(payload)
                 with contextlib.suppress(zenoh.ZError):
-                    intent_pub.put(intent.encode())
+                    intent_pub.put(payload)
                 return route
+
+        coordinator = {"there": False, "away": False}
+
+        def on_coordinator(sample) -> None:
+            """The coordinator's token: when it comes back after being away (restarted
+            from its journal), send the recent intents again."""
+            if sample.kind != zenoh.SampleKind.PUT:
+                coordinator["away"] = coordinator["there"]
+                return
+            coordinator["there"] = True
+            if coordinator["away"]:
+                coordinator["away"] = False
+                again = list(recent)
+                log.info("%s: the coordinator is back; sending %d recent intents again",
+                         robot, len(again))
+                with contextlib.suppress(zenoh.ZError):
+                    for payload in again:
+                        intent_pub.put(payload)
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
@@ -194,6 +236,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
             session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
             session.declare_subscriber(bus.key(f, "done"), on_done),
+            session.liveliness().declare_subscriber(bus.alive_key(f, "coordinator"),
+                                                    on_coordinator, history=True),
         ]
         if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
             log.error("%s: no coordinator on %s after 60 s", robot, connect)

@@ -34,7 +34,14 @@ from fuzz_messages import bad_messages
 from recordings import last_scalar, recording_contents
 
 from fleet import bus, cli
-from fleet.core.fleet_scenario import FleetScenario, RobotStart, SimSettings
+from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.coordinator.journal import read_journal, replay
+from fleet.core.fleet_scenario import (
+    FleetScenario,
+    RobotStart,
+    SimSettings,
+    load_fleet_scenario,
+)
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -194,6 +201,67 @@ def test_killed_agent_hands_its_cells_to_the_others(tmp_path):
     finally:
         stop_all(procs)
     assert no_process_left(str(out / "scenario.json"))
+
+
+def journal_lines(path: Path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (20.0, 40)])
+def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, kill_at):
+    """SIGKILL the coordinator (the router) of `fleet up` after ``kill_at`` batches: the
+    supervisor restarts it from its journal, everyone reconnects, the run completes, and
+    every batch the dead one had acknowledged is in the final coverage."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "fleet.cli", "up", "--robots", "3", "--map", str(SMALL_MAP),
+           "--out", str(out), "--no-recording"]
+    up = subprocess.Popen(cmd + (["--speed", str(speed)] if speed else []), text=True,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          start_new_session=True)
+    journal = out / "journal.jsonl"
+    try:
+        deadline = time.monotonic() + 120.0
+        while journal_lines(journal) < kill_at and up.poll() is None:
+            assert time.monotonic() < deadline, "the run did not get under way"
+            time.sleep(0.02)
+        found = subprocess.run(["pgrep", "-f", f"coordinator --scenario {out}/scenario.json"],
+                               capture_output=True, text=True).stdout.split()
+        assert len(found) == 1
+        os.kill(int(found[0]), signal.SIGKILL)
+        before = journal.read_bytes()
+        acknowledged = before[:before.rindex(b"\n") + 1]
+        stdout, _ = up.communicate(timeout=300)
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+    assert up.returncode == 0, stdout[-2000:]
+    assert "the coordinator was killed (signal 9); restarting it" in stdout
+    log = (out / "coordinator.log").read_text()
+    assert "resumed from" in log and "run over: complete" in log
+    entries = read_journal(journal)
+    assert journal.read_bytes().startswith(acknowledged)  # appended to, never rewritten
+    claimed = {c for e in read_journal_bytes(acknowledged, tmp_path) for i in e.intents
+               for c in i.covered}
+    scenario = load_fleet_scenario(out / "scenario.json")  # the policy as it was made
+    first = scenario.start(scenario.robot_ids[0])
+    world = build_world(load_map(SMALL_MAP), scenario.robot, (first[0], first[1]))
+    final = CoordinatorPolicy(world, scenario.robot_ids,
+                              {r: scenario.start(r) for r in scenario.robot_ids},
+                              scenario.method, scenario.max_sim_s)
+    replay(final, entries)
+    record = json.loads((out / "run.json").read_text())
+    assert claimed and final.book.covered[sorted(claimed)].all()
+    assert record["metrics"]["cell_coverage_pct"] == 100.0
+    result = check_record(out)
+    assert result["record"]["completed"] is True
+    assert result["coverage"] >= 95.0
+    assert no_process_left(str(out / "scenario.json"))
+
+
+def read_journal_bytes(data: bytes, tmp_path: Path):
+    path = tmp_path / "acknowledged.jsonl"
+    path.write_bytes(data)
+    return read_journal(path)
 
 
 def test_an_agent_that_never_joins_counts_as_lost(tmp_path):

@@ -102,7 +102,9 @@ class CoordinatorPolicy:
                                 f"{len(msg.covered)} cells claimed from ({msg.x:.2f}, "
                                 f"{msg.y:.2f}) m, which its trajectory did not come near")
                 continue
-            self.intents[msg.robot] = msg
+            current = self.intents.get(msg.robot)
+            if current is None or msg.seq > current.seq:  # one sent again may come late
+                self.intents[msg.robot] = msg
             self.book.merge(msg.covered)
         self.pending = []
 

@@ -9,9 +9,14 @@ would hold up the messages routed behind it.  The main loop feeds the lockstep b
 Recipe (``CoordinatorProcess.run``): (1) load map and scenario, lay the world, make the
 policy (it splits the floor) (2) serve assignments, the coverage map and the trajectory
 history (3) hear intents and batches (4) for each batch: wait for the intents it counts,
-let the policy act, publish its ack and the new regions (5) publish progress (with ROS 2
-robots also ``/coverage_map`` and ``/coverage_regions`` as occupancy grids:
-``fleet.ros2.grids``), then the end (6) write the run record.
+let the policy act, journal what it took, publish its ack and the new regions (5)
+publish progress (with ROS 2 robots also ``/coverage_map`` and ``/coverage_regions`` as
+occupancy grids: ``fleet.ros2.grids``), then the end (6) write the run record.
+
+A restarted coordinator (``--resume RUN_DIR``) first replays the run's journal
+(``fleet.coordinator.journal``) into a fresh policy: the same state as the dead one's,
+every acknowledged delta included.  The simulator sends its unacknowledged batch again
+and agents their recent intents when it is back; what was taken is not taken twice.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import math
 import threading
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -28,6 +34,7 @@ import zenoh
 from fleet import bus
 from fleet.coordinator.batch_barrier import BatchBarrier
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.coordinator.journal import JOURNAL_NAME, Journal, read_journal, replay
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
 from fleet.core.maps import load_map
@@ -41,9 +48,11 @@ GRID_EVERY_S = 1.0  # wall seconds between ROS 2 occupancy grids (with ROS 2 rob
 
 
 class CoordinatorProcess:
-    """The coordinator's state between the bus and the policy."""
+    """The coordinator's state between the bus and the policy; with ``run_dir`` it
+    journals into it, and with ``resume`` it first replays the journal there."""
 
-    def __init__(self, scenario: FleetScenario, stop: threading.Event) -> None:
+    def __init__(self, scenario: FleetScenario, stop: threading.Event,
+                 run_dir: Path | None = None, resume: bool = False) -> None:
         self.f = scenario.fleet
         self.stop = stop
         occ = load_map(scenario.map)  # (1)
@@ -57,7 +66,24 @@ class CoordinatorProcess:
         self.state = threading.Lock()  # the policy; callbacks never wait long for it
         self.mail = threading.Condition()  # what the callbacks hand the main loop
         self.inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
-        self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S)
+        self.journal: Journal | None = None
+        self.last_tick: int | None = None  # the latest batch acted on, and its ack
+        self.last_ack: bus.AckMsg | None = None
+        self.ack_again = False  # the simulator sent that batch again: it missed the ack
+        taken: set[tuple[str, int]] = set()
+        if run_dir is not None:
+            path = run_dir / JOURNAL_NAME
+            if resume:
+                entries = read_journal(path)
+                replayed = replay(self.policy, entries)
+                self.last_tick, self.last_ack = replayed.last_tick, replayed.last_ack
+                taken = replayed.taken
+                self.logged = len(self.policy.log)
+                log.info("resumed from %s: %d batches replayed, t=%.1f s, %.1f %% of the "
+                         "cells covered", path, len(entries), self.policy.t,
+                         self.policy.book.coverage_pct)
+            self.journal = Journal(path, fresh=not resume)
+        self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S, taken=taken)
         self.final = threading.Event()  # the simulator's last rows came
         self.sim_gone = threading.Event()
         self.logged = 0  # policy log lines written so far
@@ -162,6 +188,8 @@ class CoordinatorProcess:
         for msg in items:
             if isinstance(msg, bus.IntentMsg):
                 self.barrier.add_intent(msg)
+            elif self.last_tick is not None and msg.tick <= self.last_tick:
+                self.ack_again |= msg.tick == self.last_tick  # acted on before: no twice
             else:
                 self.barrier.add_batch(msg, now)
 
@@ -181,6 +209,9 @@ class CoordinatorProcess:
             for msg in due:
                 self.policy.on_intent(msg)
             ack = self.policy.on_batch(batch)
+            if self.journal is not None:  # on disk before the ack goes out
+                self.journal.append(batch, due)
+            self.last_tick, self.last_ack = batch.tick, ack
         for line in self.policy.log[self.logged:]:
             log.info("%s", line)
         self.logged = len(self.policy.log)
@@ -212,14 +243,17 @@ class CoordinatorProcess:
             ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
             log.info("coordinator ready: %d cells, %d robots", self.world.n_cells,
                      len(self.robots))
-            reason = "stopped"
+            reason = self.last_ack.end if self.last_ack is not None else ""
             last_progress = 0.0
-            while not self.stop.is_set():
+            while not reason and not self.stop.is_set():
                 self.take_mail()
                 if self.sim_gone.is_set() and not self.barrier.batches:
                     reason = "simulator lost"
                     log.error("the simulator is gone")
                     break
+                if self.ack_again and self.last_ack is not None:
+                    self.ack_again = False
+                    ack_pub.put(self.last_ack.encode())
                 ack = self.act()  # (4)
                 if ack is not None:
                     ack_pub.put(ack.encode())
@@ -234,6 +268,7 @@ class CoordinatorProcess:
                         map_pub.put(self.snapshot().encode())
                         progress_pub.put(self.progress().encode())
                     self.publish_grids(views, codec)
+            reason = reason or "stopped"
             self.grids_at = -math.inf
             self.publish_grids(views, codec)  # the final coverage, for late joiners
             done_pub.put(bus.DoneMsg(reason=reason, t=self.policy.t).encode())
@@ -246,10 +281,13 @@ class CoordinatorProcess:
             ready.undeclare()
             for s in subs:
                 s.undeclare()
+        if self.journal is not None:
+            self.journal.close()
         return 0 if reason == "complete" else 1
 
 
 def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.Event,
-                    write_record) -> int:
-    """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when complete."""
-    return CoordinatorProcess(scenario, stop).run(listen, write_record)
+                    write_record, run_dir: Path | None = None, resume: bool = False) -> int:
+    """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when
+    complete.  ``run_dir``: journal there; ``resume``: replay its journal first."""
+    return CoordinatorProcess(scenario, stop, run_dir, resume).run(listen, write_record)

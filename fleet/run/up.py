@@ -3,7 +3,9 @@
 Every part is a separate OS process started with ``subprocess`` (never a fork after a
 zenoh session exists), each in its own session (process group).  The supervisor
 follows the run on the bus (progress messages) and stops every process when the
-coordinator has finished, on Ctrl-C, or when any part fails.  No process outlives it.
+coordinator has finished, on Ctrl-C, or when any part fails.  A coordinator killed by a
+signal is started again with ``--resume``: it replays the run's journal and the others
+reconnect to it.  No process outlives it.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from fleet.core.fleet_scenario import FleetScenario
 
 log = logging.getLogger("fleet.up")
 VIEWER_FINISH_S = 60.0  # after the coordinator is done, the viewer feed logs its backlog
+COORDINATOR_RESTARTS = 3  # a coordinator that keeps dying ends the run
 
 
 def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
@@ -69,6 +72,26 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 15.0) -> None:
         p.wait()
 
 
+def resume_command(out: Path, endpoint: str) -> list[str]:
+    """The command line of a coordinator that takes over the run in ``out``."""
+    return [sys.executable, "-m", "fleet.cli", "coordinator", "--resume", str(out),
+            "--listen", endpoint]
+
+
+def start_part(name: str, cmd: list[str], out: Path, append: bool = False
+               ) -> subprocess.Popen:
+    """Start one part in its own session, logging to ``out/<name>.log``."""
+    env = {**os.environ, bus.PARENT_ENV: str(os.getpid())}
+    with (out / f"{name}.log").open("a" if append else "w") as log_file:
+        return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+
+
+def killed(code: int | None) -> bool:
+    """The exit code of a process killed by a signal other than a request to stop."""
+    return code is not None and code < 0 and -code not in (signal.SIGTERM, signal.SIGINT)
+
+
 def launch(scenario: FleetScenario, out: Path, view_args: list[str] | None = None,
            real_robots: bool = False, endpoint: str | None = None
            ) -> tuple[dict[str, subprocess.Popen], str]:
@@ -82,14 +105,10 @@ def launch(scenario: FleetScenario, out: Path, view_args: list[str] | None = Non
     scenario.save(scenario_path)
     endpoint = endpoint or f"tcp/127.0.0.1:{bus.free_port()}"
     procs: dict[str, subprocess.Popen] = {}
-    env = {**os.environ, bus.PARENT_ENV: str(os.getpid())}
     try:
         for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args,
                                        real_robots).items():
-            with (out / f"{name}.log").open("w") as log:
-                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL, env=env,
-                                               start_new_session=True)
+            procs[name] = start_part(name, cmd, out)
     except BaseException:
         stop_all(procs)
         raise
@@ -102,12 +121,15 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
     """Run the fleet to its end; returns the coordinator's exit code (0 = complete).
 
     A lost agent is the coordinator's business (its work goes to the others); a
-    coordinator or simulator that fails ends the run; a viewer feed that fails does not.
+    coordinator killed by a signal is restarted from its journal (up to
+    COORDINATOR_RESTARTS times); a coordinator that exits or a simulator that fails ends
+    the run; a viewer feed that fails does not.
     """
     procs, endpoint = launch(scenario, out, view_args, real_robots, endpoint)
     world = procs["track" if real_robots else "sim"]
     progress_stop = threading.Event()
     watcher = None
+    restarts = 0
     try:
         if on_progress is not None:
             watcher = threading.Thread(target=_watch_progress,
@@ -116,6 +138,13 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
             watcher.start()
         while True:
             code = procs["coordinator"].poll()
+            if killed(code) and restarts < COORDINATOR_RESTARTS:
+                restarts += 1
+                log.warning("the coordinator was killed (signal %d); restarting it from "
+                            "its journal (%d of %d)", -code, restarts, COORDINATOR_RESTARTS)
+                procs["coordinator"] = start_part("coordinator", resume_command(out, endpoint),
+                                                  out, append=True)
+                continue
             if code is not None:
                 if "viewer" in procs:
                     with contextlib.suppress(subprocess.TimeoutExpired):

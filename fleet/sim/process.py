@@ -11,6 +11,7 @@ coordinator on the trajectory key, publishing each robot's state once per sim se
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -33,16 +34,28 @@ log = logging.getLogger("fleet")
 # timeout under load (a lazy numba compile on a busy machine) would break lockstep.
 REPLY_TIMEOUT_S = 30.0
 ACK_TIMEOUT_S = 60.0  # completion points on a big map take a while; beyond this, go on
+# The coordinator is the router: when it dies every token lapses at once.  The run waits
+# this long for it to come back (`fleet up` restarts it), and agents missing this long
+# after it is back (they reconnect by themselves) count as lost.
+COORDINATOR_BACK_S = 120.0
+REJOIN_GRACE_S = 10.0
+# An agent's token gone this long (wall s) with the coordinator there: the agent is lost.
+# When the router dies every token goes at once, the coordinator's not always first.
+GONE_CONFIRM_S = 0.5
+OVERDUE_S = 5.0  # paced: a question unanswered this long (wall s) was lost; ask again
 
 
 class AgentsOnBus:
     """The agents behind the simulator's event and route keys (an AgentPort)."""
 
     def __init__(self, session, fleet: str, robots: list[str], stop: threading.Event,
-                 reply_timeout_s: float) -> None:
+                 reply_timeout_s: float, settled=lambda: True) -> None:
         self.ctx = bus.FleetContext(frozenset(robots))
         self.lock = threading.Condition()
         self.stop = stop
+        self.settled = settled  # False while the router is away or just back
+        self.gone_at: dict[str, float] = {}  # when each agent's token went (monotonic s)
+        self.asked: dict[str, tuple[int, float]] = {}  # open question: (seq, when asked)
         self.reply_timeout_s = reply_timeout_s
         self.alive: set[str] = set()
         self.joined: set[str] = set()
@@ -62,6 +75,8 @@ class AgentsOnBus:
             return
         with self.lock:
             self.routes[msg.robot].append(msg)
+            if msg.seq >= self.asked.get(msg.robot, (math.inf, 0.0))[0]:
+                del self.asked[msg.robot]
             self.lock.notify_all()
 
     def _on_alive(self, sample) -> None:
@@ -77,6 +92,7 @@ class AgentsOnBus:
                 self.joined.add(r)
             else:
                 self.alive.discard(r)
+                self.gone_at[r] = time.monotonic()
             self.lock.notify_all()
 
     def wait_joined(self, deadline_s: float) -> set[str]:
@@ -87,7 +103,17 @@ class AgentsOnBus:
             return set(self.routes) - self.joined
 
     def ask(self, event: bus.EventMsg) -> None:
+        with self.lock:
+            self.asked[event.robot] = (event.seq, time.monotonic())
         self.pubs[event.robot].put(event.encode())
+
+    def overdue(self) -> list[str]:
+        now = time.monotonic()
+        with self.lock:
+            out = [r for r, (_, at) in self.asked.items() if now - at > OVERDUE_S]
+            for r in out:
+                del self.asked[r]
+        return out
 
     def answer(self, event: bus.EventMsg) -> bus.RouteMsg | None:
         r = event.robot
@@ -118,14 +144,23 @@ class AgentsOnBus:
             return robot in self.alive
 
     def gone(self) -> list[str]:
+        """Agents whose token lapsed (and not because the router went away)."""
+        if not self.settled():
+            return []
+        now = time.monotonic()
         with self.lock:
-            out = sorted(set(self.routes) - self.alive - self.reported)
+            out = sorted(r for r in set(self.routes) - self.alive - self.reported
+                         if now - self.gone_at.get(r, -math.inf) >= GONE_CONFIRM_S)
             self.reported |= set(out)
         return out
 
 
 class CoordinatorOnBus:
-    """The coordinator behind the trajectory and ack keys (a CoordinatorPort)."""
+    """The coordinator behind the trajectory and ack keys (a CoordinatorPort).
+
+    It follows the coordinator's token: while the coordinator is away an ack is waited
+    for up to COORDINATOR_BACK_S, and when it is back (restarted, its journal replayed)
+    the batch it has not acknowledged is sent again."""
 
     def __init__(self, session, fleet: str, stop: threading.Event,
                  robots: list[str] | None = None) -> None:
@@ -135,8 +170,32 @@ class CoordinatorOnBus:
         self.acks: dict[int, bus.AckMsg] = {}
         self.waited_s = 0.0  # wall time spent waiting for acks
         self.batches = 0
+        self.unacked: bus.TrajectoryMsg | None = None
+        self.present = self.was_there = False
+        self.back_at = -math.inf  # when its token came back (monotonic s)
+        self.returned = False  # back since the unacked batch was sent
         self.pub = bus.publisher(session, bus.key(fleet, "sim", "trajectory"))
         self.sub = session.declare_subscriber(bus.key(fleet, "sim", "ack"), self._on_ack)
+        self.alive_sub = session.liveliness().declare_subscriber(
+            bus.alive_key(fleet, "coordinator"), self._on_alive, history=True)
+
+    def _on_alive(self, sample) -> None:
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                if not self.present and self.was_there:
+                    log.info("the coordinator is back")
+                    self.returned, self.back_at = True, time.monotonic()
+                self.present = self.was_there = True
+            else:
+                log.warning("the coordinator is gone: waiting up to %.0f s for it to come "
+                            "back", COORDINATOR_BACK_S)
+                self.present = False
+            self.lock.notify_all()
+
+    def settled(self) -> bool:
+        """The coordinator (the router) is there and has been for REJOIN_GRACE_S."""
+        with self.lock:
+            return self.present and time.monotonic() - self.back_at > REJOIN_GRACE_S
 
     def _on_ack(self, sample) -> None:
         msg = bus.decode_sample(sample, bus.AckMsg, log, self.ctx)
@@ -146,6 +205,8 @@ class CoordinatorOnBus:
                 self.lock.notify_all()
 
     def send(self, msg: bus.TrajectoryMsg) -> None:
+        with self.lock:
+            self.unacked, self.returned = msg, False
         self.pub.put(msg.encode())
 
     def forget_acks(self) -> None:
@@ -154,14 +215,33 @@ class CoordinatorOnBus:
             self.acks.clear()
 
     def ack(self, tick: int) -> bus.AckMsg | None:
+        """The ack of batch ``tick``; None after ACK_TIMEOUT_S with the coordinator
+        there; an ack that ends the run when it stays away for COORDINATOR_BACK_S."""
         t0 = time.perf_counter()
         self.batches += 1
+        waited_s = away_s = 0.0
         with self.lock:
-            if not self.lock.wait_for(lambda: tick in self.acks or self.stop.is_set(),
-                                      timeout=ACK_TIMEOUT_S):
-                log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
-                            tick, ACK_TIMEOUT_S)
+            while tick not in self.acks and not self.stop.is_set():
+                if self.returned and self.unacked is not None:
+                    self.returned = False
+                    self.pub.put(self.unacked.encode())  # it may never have had it
+                t = time.monotonic()
+                self.lock.wait(0.5)
+                if self.present:
+                    waited_s += time.monotonic() - t
+                else:
+                    away_s += time.monotonic() - t
+                if waited_s > ACK_TIMEOUT_S:
+                    log.warning("tick %d: no ack from the coordinator in %.0f s; going on",
+                                tick, ACK_TIMEOUT_S)
+                    break
+                if away_s > COORDINATOR_BACK_S:
+                    log.error("the coordinator has been gone for %.0f s", COORDINATOR_BACK_S)
+                    self.waited_s += time.perf_counter() - t0
+                    return bus.AckMsg(tick=tick, revision=0, end="coordinator lost")
             self.waited_s += time.perf_counter() - t0
+            if tick in self.acks:
+                self.unacked = None
             return self.acks.pop(tick, None)
 
 
@@ -182,8 +262,9 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     if session is None:
         return 130  # stopped before the coordinator was there
     with session:
-        agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s)
         coordinator = CoordinatorOnBus(session, f, stop, robots)
+        agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s,
+                             settled=coordinator.settled)
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
@@ -240,7 +321,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         coordinator.send(stepper.take_batch(final=True))  # (4)
         token.undeclare()
         done.undeclare()
-        for s in [*agents.subs, coordinator.sub]:
+        for s in [*agents.subs, coordinator.sub, coordinator.alive_sub]:
             s.undeclare()
     return 0
 
