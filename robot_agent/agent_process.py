@@ -60,17 +60,19 @@ class Inbox:
         # intent older than what was applied gives only its covered cells.
         self.applied = dict.fromkeys(ranks, 0)  # the highest seq applied per robot
         self.late: list[bus.IntentMsg] = []
+        self.recent_acks: collections.deque[bus.AckMsg] = collections.deque(maxlen=8)
 
     def add(self, msg: bus.IntentMsg | bus.AckMsg) -> None:
         with self.lock:
             if isinstance(msg, bus.AckMsg):
-                if msg.tick <= self.last_ack:
-                    return  # acks come in order: this one was had
+                if msg in self.recent_acks:
+                    return  # the same ack again
+                self.recent_acks.append(msg)
                 self.acks.append(msg)
-                self.last_ack = msg.tick
+                self.last_ack = max(self.last_ack, msg.tick)
             elif msg.seq <= self.applied[msg.robot]:
                 self.late.append(msg)
-            elif not any(i.robot == msg.robot and i.seq == msg.seq for i in self.intents):
+            elif msg not in self.intents:  # by content: a forged one shuts nothing out
                 self.intents.append(msg)
                 self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
             self.lock.notify_all()
@@ -108,6 +110,8 @@ class Inbox:
         for msg in late:  # where that peer was is old news; what it covered is not
             if self.brain.world.claims_near(msg.covered, (msg.x, msg.y)):
                 self.brain.merge_coverage(msg.covered)
+            else:
+                self.refused(msg)
         # An ack of tick j takes effect before the intents of tick j (see the class doc).
         items = [((a.tick, 0, 0), a) for a in due_acks] + \
                 [((i.tick, 1, i.seq), i) for i in due]
@@ -115,8 +119,11 @@ class Inbox:
             if isinstance(msg, bus.AckMsg):
                 apply_ack(self.brain, msg)
             elif not apply_intent(self.brain, msg, self.ranks[msg.robot]):
-                log.warning("%s: refused an intent of %s: %d cells claimed far from "
-                            "(%.2f, %.2f) m", me, msg.robot, len(msg.covered), msg.x, msg.y)
+                self.refused(msg)
+
+    def refused(self, msg: bus.IntentMsg) -> None:
+        log.warning("%s: refused an intent of %s: %d cells claimed far from (%.2f, %.2f) m",
+                    self.brain.robot, msg.robot, len(msg.covered), msg.x, msg.y)
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],

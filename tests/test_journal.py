@@ -85,9 +85,9 @@ def test_a_policy_resumed_mid_run_decides_as_the_one_that_wrote_the_journal(jour
     half = len(entries) // 2
     resumed = fresh_policy(world, robots, starts)
     replayed = replay(resumed, entries[:half])
-    assert replayed.last_tick == entries[half - 1].batch.tick
+    assert replayed.last_batch == entries[half - 1].batch
     assert replayed.last_ack == acks[half - 1]
-    assert replayed.taken == {(i.robot, i.seq) for e in entries[:half] for i in e.intents}
+    assert replayed.taken == {i.encode() for e in entries[:half] for i in e.intents}
     for entry, expected in zip(entries[half:], acks[half:], strict=True):
         for msg in entry.intents:
             resumed.on_intent(msg)
@@ -119,15 +119,18 @@ def intent(robot: str, seq: int, covered: list[int]) -> IntentMsg:
 
 def test_intents_sent_again_are_taken_once():
     """After a restart agents send their recent intents again: one the journal holds,
-    or one heard already, is not released a second time."""
-    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0, taken={("robot_1", 1)})
-    assert barrier.heard == {"robot_1": 1, "robot_2": 0}
-    for msg in [intent("robot_1", 1, [5]), intent("robot_1", 2, [6]),
-                intent("robot_1", 2, [6]), intent("robot_2", 1, [7])]:
+    or one heard already, is not released a second time; one forged with the seq of a
+    real one does not shut the real one out."""
+    taken = intent("robot_1", 1, [5])
+    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0, taken={taken.encode()})
+    forged = intent("robot_2", 1, list(range(100)))
+    for msg in [taken, intent("robot_1", 2, [6]), intent("robot_1", 2, [6]), forged,
+                intent("robot_2", 1, [7])]:
         barrier.add_intent(msg)
     barrier.add_batch(TrajectoryMsg(tick=20, seen={"robot_1": 2, "robot_2": 1}), 0.0)
     _batch, due = barrier.release(0.0)
-    assert [(m.robot, m.seq) for m in due] == [("robot_1", 2), ("robot_2", 1)]
+    assert [(m.robot, m.seq, m.covered) for m in due] == [
+        ("robot_1", 2, [6]), ("robot_2", 1, forged.covered), ("robot_2", 1, [7])]
 
 
 def test_an_intent_that_comes_late_does_not_turn_the_robots_mode_back(journaled_run):

@@ -28,19 +28,18 @@ class BatchBarrier:
     heard: dict[str, int] = field(init=False)  # the highest intent seq heard per robot
     held: list[IntentMsg] = field(default_factory=list)  # newer than the batches released
     batches: deque[tuple[float, TrajectoryMsg]] = field(default_factory=deque)
-    # (robot, seq) of every intent heard: agents send their recent intents again when a
-    # restarted coordinator comes back, and each is taken once.
-    taken: set[tuple[str, int]] = field(default_factory=set)
+    # Every intent heard (encoded): agents send their recent intents again when a
+    # restarted coordinator comes back, and each is taken once.  By content, not by
+    # (robot, seq): a forged intent must not shut out the real one.
+    taken: set[bytes] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self.heard = dict.fromkeys(self.robots, 0)
-        for r, seq in self.taken:
-            if r in self.heard:
-                self.heard[r] = max(self.heard[r], seq)
 
     def add_intent(self, msg: IntentMsg) -> None:
-        if msg.robot in self.heard and (msg.robot, msg.seq) not in self.taken:
-            self.taken.add((msg.robot, msg.seq))
+        encoded = msg.encode()
+        if msg.robot in self.heard and encoded not in self.taken:
+            self.taken.add(encoded)
             self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
             self.held.append(msg)
 

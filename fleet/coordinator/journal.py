@@ -76,21 +76,23 @@ def read_journal(path: Path) -> list[JournalEntry]:
 
 @dataclass
 class Replayed:
-    """What a replay leaves: the last batch tick and its ack (None: empty journal),
-    and every (robot, seq) of the intents taken."""
+    """What a replay leaves: the last batch (None: empty journal) and its ack, every
+    intent taken (encoded), and the highest seq taken per robot."""
 
-    last_tick: int | None
+    last_batch: TrajectoryMsg | None
     last_ack: AckMsg | None
-    taken: set[tuple[str, int]]
+    taken: set[bytes]
+    heard: dict[str, int]
 
 
 def replay(policy: CoordinatorPolicy, entries: list[JournalEntry]) -> Replayed:
     """Feed the entries to a fresh policy, as the coordinator fed them."""
-    out = Replayed(None, None, set())
+    out = Replayed(None, None, set(), {})
     for entry in entries:
         for msg in entry.intents:
             policy.on_intent(msg)
-            out.taken.add((msg.robot, msg.seq))
+            out.taken.add(msg.encode())
+            out.heard[msg.robot] = max(out.heard.get(msg.robot, 0), msg.seq)
         out.last_ack = policy.on_batch(entry.batch)
-        out.last_tick = entry.batch.tick
+        out.last_batch = entry.batch
     return out

@@ -67,23 +67,27 @@ class CoordinatorProcess:
         self.mail = threading.Condition()  # what the callbacks hand the main loop
         self.inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
         self.journal: Journal | None = None
-        self.last_tick: int | None = None  # the latest batch acted on, and its ack
+        self.last_batch: bus.TrajectoryMsg | None = None  # the latest acted on, its ack
         self.last_ack: bus.AckMsg | None = None
         self.ack_again = False  # the simulator sent that batch again: it missed the ack
-        taken: set[tuple[str, int]] = set()
+        taken: set[bytes] = set()
+        heard: dict[str, int] = {}
         if run_dir is not None:
             path = run_dir / JOURNAL_NAME
             if resume:
                 entries = read_journal(path)
                 replayed = replay(self.policy, entries)
-                self.last_tick, self.last_ack = replayed.last_tick, replayed.last_ack
-                taken = replayed.taken
+                self.last_batch, self.last_ack = replayed.last_batch, replayed.last_ack
+                taken, heard = replayed.taken, replayed.heard
                 self.logged = len(self.policy.log)
                 log.info("resumed from %s: %d batches replayed, t=%.1f s, %.1f %% of the "
                          "cells covered", path, len(entries), self.policy.t,
                          self.policy.book.coverage_pct)
             self.journal = Journal(path, fresh=not resume)
         self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S, taken=taken)
+        for r, seq in heard.items():
+            if r in self.barrier.heard:
+                self.barrier.heard[r] = seq
         self.final = threading.Event()  # the simulator's last rows came
         self.sim_gone = threading.Event()
         self.logged = 0  # policy log lines written so far
@@ -188,8 +192,8 @@ class CoordinatorProcess:
         for msg in items:
             if isinstance(msg, bus.IntentMsg):
                 self.barrier.add_intent(msg)
-            elif self.last_tick is not None and msg.tick <= self.last_tick:
-                self.ack_again |= msg.tick == self.last_tick  # acted on before: no twice
+            elif msg == self.last_batch:
+                self.ack_again = True  # acted on before (not twice): it missed the ack
             else:
                 self.barrier.add_batch(msg, now)
 
@@ -211,7 +215,7 @@ class CoordinatorProcess:
             ack = self.policy.on_batch(batch)
             if self.journal is not None:  # on disk before the ack goes out
                 self.journal.append(batch, due)
-            self.last_tick, self.last_ack = batch.tick, ack
+            self.last_batch, self.last_ack = batch, ack
         for line in self.policy.log[self.logged:]:
             log.info("%s", line)
         self.logged = len(self.policy.log)
