@@ -178,7 +178,8 @@ class IntentMsg(Message, tag="intent"):
 class TrajectoryMsg(Message, tag="trajectory"):
     """Rows (t, x, y, theta) of every robot since the last batch, up to and including
     tick ``tick``; ``seen`` the answers the simulator has had per robot, ``lost`` the
-    robots it no longer asks (agent gone, or body dead); ``final`` ends the rows."""
+    robots it no longer asks (agent gone, or body dead), ``rejoined`` lost robots whose
+    agents are back; ``final`` ends the rows."""
 
     tick: Count = 0
     rows: Annotated[dict[RobotId, Annotated[list[Row], msgspec.Meta(max_length=MAX_POINTS)]],
@@ -186,12 +187,14 @@ class TrajectoryMsg(Message, tag="trajectory"):
     final: bool = False
     seen: Annotated[dict[RobotId, Count], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     lost: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
+    rejoined: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
 
 
 class AckMsg(Message, tag="ack"):
     """The coordinator has acted on the batch of tick ``tick``: new regions
     (``assignments``, revision ``revision``), new completion points (``visits``), lost
-    robots' bodies (x, y) [m]; ``end`` non-empty ends the run (the reason)."""
+    robots' bodies (x, y) [m], robots that take part again (``rejoined``: their bodies
+    are robots again); ``end`` non-empty ends the run (the reason)."""
 
     tick: Count
     revision: Count = 0
@@ -200,6 +203,7 @@ class AckMsg(Message, tag="ack"):
                                               msgspec.Meta(max_length=MAX_POINTS)]],
                       msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     lost: Annotated[dict[RobotId, XY], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
+    rejoined: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
     end: Text = ""
 
 

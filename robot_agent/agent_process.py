@@ -31,7 +31,7 @@ from fleet.core.controller import ControllerParams
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
 from fleet.core.maps import load_map
-from fleet.core.robot_base import BaseParams
+from fleet.core.robot_base import BaseParams, EventKind
 from robot_agent.answer import apply_ack, apply_intent, respond
 from robot_agent.brain import AgentBrain
 from robot_agent.ros_driver import RosDriver, RosRobot
@@ -76,6 +76,16 @@ class Inbox:
                 self.intents.append(msg)
                 self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
             self.lock.notify_all()
+
+    def forget_missed(self, event: bus.EventMsg) -> None:
+        """This robot was lost and is back: the peer intents and acks sent while it was
+        away (frozen, or cut off) will not come; take what comes from now on (its region
+        and its peers' coverage come from the coordinator's queryables)."""
+        with self.lock:
+            for r, n in event.seen.items():
+                if r in self.heard:
+                    self.heard[r] = max(self.heard[r], n)
+            self.last_ack = max(self.last_ack, event.acked)
 
     def ready(self, event: bus.EventMsg) -> bool:
         """Everything ``event`` counts has been heard."""
@@ -155,6 +165,12 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         def answer(heard_at: float, event: bus.EventMsg) -> None:
             """(4) Decide on an event and publish the route, then the intent."""
+            if event.kind == EventKind.REJOINED:  # (main thread) start afresh
+                log.info("%s: counted as lost and back: fetching its region and the "
+                         "coverage so far", robot)
+                inbox.forget_missed(event)
+                fetch_assignment()
+                fetch_coverage()
             inbox.apply_until(event, stop)
             t0 = time.perf_counter()
             intent, route = respond(brain, event)
@@ -181,7 +197,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             # here, saving the hand-over to the main thread.  An event that must wait
             # goes to the main thread, so no callback ever waits.
             with work:
-                if stats["queued"] == 0 and inbox.ready(msg):
+                if stats["queued"] == 0 and inbox.ready(msg) and \
+                        msg.kind != EventKind.REJOINED:  # that one fetches: main thread
                     answer(heard_at, msg)
                     return
                 stats["queued"] += 1
@@ -233,6 +250,20 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
                 stop.set()
 
+        def fetch_assignment() -> None:
+            for reply in session.get(bus.assign_key(f, robot)):
+                msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log, ctx) \
+                    if reply.ok else None
+                if msg is not None and msg.robot == robot:
+                    brain.assign(msg.cells, msg.revision)
+
+        def fetch_coverage() -> None:
+            for reply in session.get(bus.key(f, "coverage", "map")):
+                msg = bus.decode_sample(reply.ok, bus.CoverageMapMsg, log, ctx) \
+                    if reply.ok else None
+                if msg is not None:
+                    brain.merge_coverage(msg.cells)
+
         driver = None
         if ros is not None:
             params = BaseParams(ControllerParams(dt_s=scenario.sim.dt_s),
@@ -249,14 +280,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
         if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
             log.error("%s: no coordinator on %s after 60 s", robot, connect)
             return 2
-        for reply in session.get(bus.assign_key(f, robot)):
-            msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log, ctx) if reply.ok else None
-            if msg is not None and msg.robot == robot:
-                brain.assign(msg.cells, msg.revision)
-        for reply in session.get(bus.key(f, "coverage", "map")):
-            msg = bus.decode_sample(reply.ok, bus.CoverageMapMsg, log, ctx) if reply.ok else None
-            if msg is not None:
-                brain.merge_coverage(msg.cells)
+        fetch_assignment()
+        fetch_coverage()
         token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
         if driver is not None:

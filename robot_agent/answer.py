@@ -32,6 +32,8 @@ def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:
         brain.visit(np.array(ack.visits[brain.robot], dtype=float).reshape(-1, 4))
     for other, (x, y) in ack.lost.items():
         brain.lost_peer(other, x, y)
+    for other in ack.rejoined:
+        brain.peer_back(other)
 
 
 def respond(brain: AgentBrain, event: EventMsg) -> tuple[IntentMsg, RouteMsg]:

@@ -144,6 +144,11 @@ class AgentBrain:
         if robot != self.robot:
             self.peers[robot] = PeerView(cell, heading_to, rank)
 
+    def peer_back(self, robot: str) -> None:
+        """A lost peer takes part again: its body is a robot again (its intents say
+        where it is)."""
+        self.bodies.pop(robot, None)
+
     def lost_peer(self, robot: str, x: float, y: float) -> None:
         """A peer is lost, its body standing at (x, y) [m]: it blocks exactly the cells
         the coordinator gives up for it (anchors within two radii and a guard), no more,
@@ -392,11 +397,14 @@ class AgentBrain:
                 self.resume = None
             else:
                 self.resume = self.pending_resume
-        elif event == EventKind.WAKE and self.driving:
+        elif (event == EventKind.WAKE and self.driving) or event == EventKind.REJOINED:
             # The base stands without a route: the answer that gave it one never came
-            # (lost with a restarted coordinator, the router).  Plan on from here.
+            # (lost with a restarted coordinator, the router), or this robot counted as
+            # lost and is back (its work was split anew).  Plan on from where it stands.
             self.driving = self.early = False
-            self.target, self.route = -1, []
+            self.target, self.route, self.resume = -1, [], None
+            if event == EventKind.REJOINED:
+                self.state.cell = self.world.cell_of(x, y)
         elif self.driving:
             # News while a route is out: the base goes on with it.
             return Decision(np.zeros((0, 2)), 0, newly, append=True)

@@ -7,7 +7,7 @@ import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
-from fleet.bus import IntentMsg
+from fleet.bus import IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import share_points
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
@@ -17,7 +17,7 @@ from fleet.core.maps import load_map
 from fleet.run.fleet_loop import BrainsInProcess, FleetResult, PolicyInProcess, run_fleet
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
-from robot_agent.answer import apply_intent
+from robot_agent.answer import apply_ack, apply_intent
 from robot_agent.brain import AgentBrain
 
 
@@ -263,3 +263,27 @@ def test_claims_lie_within_reach_of_the_claimer(small_world):
     assert not world.claims_near([10], (x + 1.6 * world.cell_m, y))
     assert not world.claims_near([10, world.n_cells], (x, y))  # off the grid
     assert not world.claims_near([-1], (x, y))
+
+
+def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
+    """robot_2 is lost (its agent froze), then its agent is back: its body stops
+    blocking cells, the remaining cells are split among all three again, and its peers
+    hear that it rejoined."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    rows = {r: [[0.05, *starts[r][:2], 0.0]] for r in robots}
+    policy.on_batch(TrajectoryMsg(tick=1, rows=rows))
+    ack = policy.on_batch(TrajectoryMsg(tick=20, rows=rows, lost=["robot_2"]))
+    assert "robot_2" in ack.lost and "robot_2" not in ack.assignments
+    assert policy.book.blocked.any()  # under its body
+    ack = policy.on_batch(TrajectoryMsg(tick=40, rows=rows, rejoined=["robot_2"]))
+    assert ack.rejoined == ["robot_2"] and len(ack.assignments["robot_2"]) > 0
+    assert not policy.book.blocked.any() and "robot_2" in policy.book.alive
+    assert policy.lost == [] and "robot_2" not in policy.bodies
+    assert any("robot_2 rejoined" in line for line in policy.log)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.lost_peer("robot_2", *starts["robot_2"][:2])
+    apply_ack(brain, ack)
+    assert "robot_2" not in brain.bodies

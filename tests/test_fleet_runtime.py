@@ -7,9 +7,11 @@ stops every process it started.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -255,6 +257,46 @@ def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, ki
     result = check_record(out)
     assert result["record"]["completed"] is True
     assert result["coverage"] >= 95.0
+    assert no_process_left(str(out / "scenario.json"))
+
+
+def test_a_frozen_agent_is_lost_then_takes_part_again(tmp_path):
+    """SIGSTOP robot_2's agent for 10 s of a paced run (10x), then SIGCONT: its token lapses
+    and its work goes to the others; when it wakes it reconnects, the coordinator splits
+    the remaining work with it again, and it starts afresh (the coverage fetched anew)
+    and drives on; the run completes without a collision."""
+    out = tmp_path / "run"
+    scenario = msgspec.structs.replace(scenario_for(out), speed=10.0)
+    procs, _ = launch(scenario, out)
+    try:
+        deadline = time.monotonic() + 120.0
+        while journal_lines(out / "journal.jsonl") < 20:  # 20 s of sim time
+            assert time.monotonic() < deadline, "the run did not get under way"
+            time.sleep(0.02)
+        os.killpg(procs["robot_2"].pid, signal.SIGSTOP)
+        frozen_at = time.monotonic()
+        lost = wait_for_line(out / "coordinator.log", "robot_2 lost", 8.0)
+        assert lost is not None, "robot_2 was not counted lost while frozen"
+        time.sleep(max(10.0 - (time.monotonic() - frozen_at), 0.0))  # the fault: 10 s
+        os.killpg(procs["robot_2"].pid, signal.SIGCONT)
+        back = wait_for_line(out / "coordinator.log", "robot_2 rejoined", 30.0)
+        assert back is not None, "robot_2 did not take part again"
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        assert "counted as lost and back" in (out / "robot_2.log").read_text()
+        result = check_record(out)
+        record = result["record"]
+        assert record["completed"] is True and record["params"]["lost"] == []
+        assert result["coverage"] >= 95.0
+        rejoined_t = float(re.search(r"t=([0-9.]+) robot_2 rejoined",
+                                     (out / "coordinator.log").read_text()).group(1))
+        trajectory = read_csv(out / "trajectories.csv")["robot_2"]
+        after = trajectory[trajectory[:, 0] > rejoined_t]
+        assert np.hypot(*np.diff(after[:, 1:3], axis=0).T).sum() > 1.0  # it drives again
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(procs["robot_2"].pid, signal.SIGCONT)
+        stop_all(procs)
     assert no_process_left(str(out / "scenario.json"))
 
 

@@ -151,6 +151,7 @@ class CoordinatorPolicy:
         self._take_intents()
         ack = AckMsg(tick=batch.tick, revision=self.book.revision)
         self._losses(batch.lost, ack)  # (1)
+        self._returns(batch.rejoined, ack)
         alive = [r for r in self.robots if r in self.book.alive]
         idle = [r for r in alive if self.mode(r) == "idle" and self.intents[r].visits == 0]
         cooled = self.t - self.last_rebalance >= REBALANCE_COOLDOWN_S
@@ -200,6 +201,31 @@ class CoordinatorPolicy:
             self.bodies[r] = (float(body_xy[0]), float(body_xy[1]))
             if self.visits is not None and self.visits.robot_lost(r, self.world, self.here(),
                                                                   self.bodies[r]):
+                ack.visits = self.visit_points()
+                self._points_sent(ack.tick)
+
+    def _returns(self, rejoined: list[str], ack: AckMsg) -> None:
+        """Lost robots whose agents are back (a frozen agent woke up, a cut link came
+        back): their bodies are robots again, and the remaining work (cells, or
+        completion points) is split among everyone alive, them included.  Their last
+        intents are stale: they count from their next."""
+        for r in rejoined:
+            if r not in self.lost or r not in self.rows:
+                continue
+            self.intents.pop(r, None)
+            positions = self.positions()
+            if self.rows[r]:
+                positions[r] = self.world.cell_of(*self.rows[r][-1][1:3])
+            if not self.book.robot_back(r, positions):
+                continue
+            self.lost.remove(r)
+            self.bodies.pop(r, None)
+            self.repartitions += 1
+            ack.rejoined.append(r)
+            ack.assignments = self.assignments()
+            self.log.append(f"t={self.t:.1f} {r} rejoined: the work is split again")
+            if self.visits is not None and self.visits.reshare_if_idle(self.world,
+                                                                         self.here(), [r]):
                 ack.visits = self.visit_points()
                 self._points_sent(ack.tick)
 

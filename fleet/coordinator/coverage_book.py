@@ -36,6 +36,7 @@ class CoverageBook:
         self.blocked = np.zeros(self.world.n_cells, dtype=bool)  # under a lost robot
         self.owner = np.full(self.world.n_cells, -1, dtype=np.int64)
         self.alive = set(self.robots)
+        self.bodies: dict[str, np.ndarray] = {}  # cells each lost robot's body blocks
 
     # -- coverage -------------------------------------------------------------------
     def merge(self, cells: list[int] | np.ndarray) -> list[int]:
@@ -104,16 +105,35 @@ class CoverageBook:
         """
         if robot in self.alive:
             self.alive.discard(robot)
+            body = np.zeros(self.world.n_cells, dtype=bool)  # what its body blocks
             cells = [body_cells] if isinstance(body_cells, int) else list(body_cells)
             for cell in cells:
                 if cell < 0:
                     continue
                 zone = [cell] + [int(m) for m in self.world.grid.neighbours[cell, ::2] if m >= 0]
                 self.blocked[zone] = ~self.covered[zone]
+                body[zone] = True
             if body_xy is not None:
-                self.blocked |= self.world.cells_under_body(body_xy) & ~self.covered
+                under = self.world.cells_under_body(body_xy)
+                self.blocked |= under & ~self.covered
+                body |= under
+            self.bodies[robot] = body
             self.blocked |= self.cut_off(positions) & ~self.covered
             self.partition(positions)
+
+    def robot_back(self, robot: str, positions: dict[str, int]) -> bool:
+        """A lost robot takes part again: its body no longer blocks anything, and what
+        remains is split among the alive robots, it included.  False if it was not lost."""
+        if robot in self.alive or robot not in self.bodies:
+            return False
+        self.alive.add(robot)
+        del self.bodies[robot]
+        self.blocked[:] = False
+        for zone in self.bodies.values():
+            self.blocked |= zone & ~self.covered
+        self.blocked |= self.cut_off(positions) & ~self.covered
+        self.partition(positions)
+        return True
 
     def cut_off(self, positions: dict[str, int]) -> np.ndarray:
         """Cells no alive robot can reach without crossing a blocked cell (a lost body

@@ -17,7 +17,9 @@ safety, and reports what happened:
   over, or it has just started;
 * ``NEAR_END``: the robot is within the route's ``lookahead_m`` of its last waypoint
   (once per route or extension; only for routes that ask for it): the agent may
-  extend the route before the robot brakes for its end, so that it drives on through.
+  extend the route before the robot brakes for its end, so that it drives on through;
+* ``REJOINED``: the robot counted as lost (its agent froze or was cut off) and takes
+  part again: the agent starts afresh from where the robot stands.
 
 While a body is ahead the base does not drive on (it may finish a turn in place), so
 a robot never pushes into a peer or a person whatever its planner says.  Simulated
@@ -51,6 +53,7 @@ class EventKind(StrEnum):
     WAKE = "wake"
     NEWS = "news"  # the coordinator changed this robot's work (lockstep runs only)
     NEAR_END = "near_end"  # within the route's lookahead of its end: extend it now
+    REJOINED = "rejoined"  # lost, and back: start afresh (simulator-made, lockstep or paced)
 
 
 @dataclass(frozen=True)

@@ -65,6 +65,9 @@ class BrainsInProcess:
     def overdue(self) -> list[str]:
         return []
 
+    def returned(self) -> list[str]:
+        return []
+
     def gone(self) -> list[str]:
         return []
 

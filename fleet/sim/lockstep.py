@@ -52,6 +52,9 @@ class AgentPort(Protocol):
         """Robots whose latest question has had no answer for long (paced runs: it was
         lost, with a router that died); each is reported once per question."""
 
+    def returned(self) -> list[str]:
+        """Robots reported gone whose agents are back since the last call."""
+
     def gone(self) -> list[str]:
         """Robots whose agents have gone since the last call."""
 
@@ -87,6 +90,7 @@ class FleetStepper:
         self.acked = -1
         self.awaiting: int | None = None  # the batch whose ack is to be applied next
         self.lost: set[str] = set()
+        self.back: set[str] = set()  # lost robots whose agents are back, for the coordinator
         self.news: set[str] = set()
         self.carry: dict[str, EventKind] = {}  # found right after an answer: next tick
         self.commands: dict[str, tuple[float, float]] = {}
@@ -105,7 +109,7 @@ class FleetStepper:
     def take_batch(self, final: bool = False) -> TrajectoryMsg:
         seen = dict(self.seen) if self.counts_answers else {}
         msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=seen,
-                            lost=sorted(self.lost))
+                            lost=sorted(self.lost), rejoined=sorted(self.back))
         self.rows = {r: [] for r in self.robots}
         return msg
 
@@ -114,6 +118,21 @@ class FleetStepper:
         self.news |= set(ack.assignments) | set(ack.visits)
         for r in ack.lost:
             self.mark_lost(r)
+        for r in ack.rejoined:
+            self.rejoin(r)
+
+    def agent_back(self, robot: str) -> None:
+        """A lost robot's agent is back: tell the coordinator (the robot takes part
+        again once it has split the work anew); a dead body stays lost."""
+        if robot in self.lost and self.states[robot].alive:
+            self.back.add(robot)
+
+    def rejoin(self, robot: str) -> None:
+        """The coordinator has taken the robot back: ask its agent afresh."""
+        if robot in self.back:
+            self.back.discard(robot)
+            self.lost.discard(robot)
+            self.carry[robot] = EventKind.REJOINED
 
     def mark_lost(self, robot: str) -> None:
         if robot in self.bases:
@@ -205,6 +224,8 @@ def run_lockstep(stepper: FleetStepper, agents: AgentPort, coordinator: Coordina
             return end
         for r in agents.gone():
             stepper.mark_lost(r)
+        for r in agents.returned():
+            stepper.agent_back(r)
         if not lockstep:
             for route in agents.arrived():
                 stepper.take(route, now=False)

@@ -143,6 +143,13 @@ class AgentsOnBus:
         with self.lock:
             return robot in self.alive
 
+    def returned(self) -> list[str]:
+        """Agents reported gone whose token is back (a frozen agent woke up)."""
+        with self.lock:
+            out = sorted(self.reported & self.alive)
+            self.reported -= set(out)
+        return out
+
     def gone(self) -> list[str]:
         """Agents whose token lapsed (and not because the router went away)."""
         if not self.settled():
