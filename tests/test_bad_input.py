@@ -153,6 +153,20 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
                           "'x' is not a zenoh endpoint")
 
 
+def test_a_resume_without_a_readable_journal_is_a_one_line_error(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    assert_one_line_error(fleet("coordinator"), "give --scenario FILE, or --resume RUN_DIR")
+    assert_one_line_error(fleet("coordinator", "--resume", str(run)), "scenario file does not")
+    small_scenario(tmp_path).rename(run / "scenario.json")
+    # These get as far as the coordinator itself: in a process of their own.
+    assert_one_line_error(cli("coordinator", "--resume", str(run)), "cannot read the journal")
+    (run / "journal.jsonl").write_text('{"batch": {"type": "trajectory"}, "intents": []}\n'
+                                       '{"batch": 1}\n')
+    assert_one_line_error(cli("coordinator", "--resume", str(run)),
+                          "journal.jsonl, line 2: Expected `object`, got `int`")
+
+
 def test_real_robots_need_their_starts(tmp_path):
     proc = fleet("up", "--robots", "2", "--real-robots", "--out", str(tmp_path / "run"))
     assert_one_line_error(proc, "--real-robots needs --starts")
