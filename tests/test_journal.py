@@ -15,22 +15,22 @@ from fleet.coordinator.journal import Journal, JournalError, read_journal, repla
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
-from fleet.run.fleet_loop import BrainsInProcess
+from fleet.run.fleet_loop import BrainsInProcess, PolicyInProcess
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
 from robot_agent.agent_process import Inbox
-from robot_agent.answer import apply_ack
 from robot_agent.brain import AgentBrain
 
 
-class JournalingCoordinator:
-    """A CoordinatorPort that acts as the coordinator process does: the policy takes
-    the intents heard, then the batch; the journal gets both before the ack is out."""
+class JournalingCoordinator(PolicyInProcess):
+    """The in-process coordinator, journaling as the coordinator process does: the
+    policy takes the intents heard, then the batch; the journal gets both before the
+    ack is out."""
 
     def __init__(self, policy: CoordinatorPolicy, brains: dict[str, AgentBrain],
                  journal: Journal) -> None:
-        self.policy, self.brains, self.journal = policy, brains, journal
-        self.acks: dict[int, AckMsg] = {}
+        super().__init__(policy, brains)
+        self.journal = journal
         self.sent: list[AckMsg] = []
 
     def send(self, msg: TrajectoryMsg) -> None:
@@ -39,13 +39,6 @@ class JournalingCoordinator:
         self.journal.append(msg, taken)
         self.acks[msg.tick] = ack
         self.sent.append(ack)
-
-    def ack(self, tick: int) -> AckMsg | None:
-        ack = self.acks.pop(tick, None)
-        if ack is not None:
-            for brain in self.brains.values():
-                apply_ack(brain, ack)
-        return ack
 
 
 @pytest.fixture(scope="module")
