@@ -61,6 +61,14 @@ class Inbox:
         self.applied = dict.fromkeys(ranks, 0)  # the highest seq applied per robot
         self.late: list[bus.IntentMsg] = []
         self.recent_acks: collections.deque[bus.AckMsg] = collections.deque(maxlen=8)
+        # Peers whose tokens are gone: what they did not send will not come (one killed
+        # between its route and its intent), so no event waits for it.
+        self.gone: set[str] = set()
+
+    def peer_alive(self, robot: str, there: bool) -> None:
+        with self.lock:
+            (self.gone.discard if there else self.gone.add)(robot)
+            self.lock.notify_all()
 
     def add(self, msg: bus.IntentMsg | bus.AckMsg) -> None:
         with self.lock:
@@ -90,7 +98,8 @@ class Inbox:
     def ready(self, event: bus.EventMsg) -> bool:
         """Everything ``event`` counts has been heard."""
         return self.last_ack >= event.acked and all(
-            self.heard.get(r, 0) >= n for r, n in event.seen.items() if r != self.brain.robot)
+            self.heard.get(r, 0) >= n or r in self.gone for r, n in event.seen.items()
+            if r != self.brain.robot)
 
     def apply_until(self, event: bus.EventMsg, stop: threading.Event) -> None:
         """Wait for what ``event`` counts, then apply it (and nothing newer).  An event
@@ -250,6 +259,11 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
                 stop.set()
 
+        def on_peer_alive(sample) -> None:
+            with contextlib.suppress(bus.MessageError):
+                inbox.peer_alive(bus.robot_of(str(sample.key_expr)),
+                                 sample.kind == zenoh.SampleKind.PUT)
+
         def fetch_assignment() -> None:
             for reply in session.get(bus.assign_key(f, robot)):
                 msg = bus.decode_sample(reply.ok, bus.AssignmentMsg, log, ctx) \
@@ -276,6 +290,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             session.declare_subscriber(bus.key(f, "done"), on_done),
             session.liveliness().declare_subscriber(bus.alive_key(f, "coordinator"),
                                                     on_coordinator, history=True),
+            session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
+                                                    on_peer_alive),
         ]
         if not bus.wait_for_token(session, bus.alive_key(f, "coordinator"), 60.0):  # (3)
             log.error("%s: no coordinator on %s after 60 s", robot, connect)

@@ -165,3 +165,22 @@ def test_an_agent_takes_each_intent_and_ack_once(journaled_run):
     inbox.apply_until(event, threading.Event())
     assert brain.peers["robot_2"].cell == here  # not moved back to an old cell
     assert brain.known_covered[cell]  # but what it covered is known
+
+
+def test_nobody_waits_for_what_a_dead_peer_did_not_send(journaled_run):
+    """An agent killed between its route and its intent: the event and the batch that
+    count the intent go on once its token is gone, instead of waiting 10 s for it."""
+    world, robots, *_ = journaled_run
+    inbox = Inbox(AgentBrain(world, "robot_1", rank=0), {r: i for i, r in enumerate(robots)})
+    event = EventMsg(robot="robot_1", seq=1, tick=21, t=1.05, kind="wake", x=0.0, y=0.0,
+                     theta=0.0, seen={"robot_2": 1})
+    assert not inbox.ready(event)
+    inbox.peer_alive("robot_2", there=False)
+    assert inbox.ready(event)
+    inbox.peer_alive("robot_2", there=True)
+    assert not inbox.ready(event)
+    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0)
+    barrier.add_batch(TrajectoryMsg(tick=20, seen={"robot_1": 0, "robot_2": 1}), 0.0)
+    assert barrier.release(0.0) is None
+    barrier.gone.add("robot_2")
+    assert barrier.release(0.0) is not None

@@ -32,6 +32,9 @@ class BatchBarrier:
     # restarted coordinator comes back, and each is taken once.  By content, not by
     # (robot, seq): a forged intent must not shut out the real one.
     taken: set[bytes] = field(default_factory=set)
+    # Robots whose agents' tokens are gone: what they did not send will not come (an
+    # agent killed between its route and its intent), so a batch does not wait for it.
+    gone: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self.heard = dict.fromkeys(self.robots, 0)
@@ -49,7 +52,7 @@ class BatchBarrier:
     def counted(self, batch: TrajectoryMsg) -> bool:
         """Every intent the batch counts has been heard."""
         return all(self.heard[r] >= n for r, n in batch.seen.items()
-                   if r in self.heard and r not in batch.lost)
+                   if r in self.heard and r not in batch.lost and r not in self.gone)
 
     def late(self, now_s: float) -> bool:
         """The oldest batch has waited longer than the timeout."""

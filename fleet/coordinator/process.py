@@ -65,7 +65,7 @@ class CoordinatorProcess:
         self.ctx = bus.FleetContext(frozenset(self.robots), self.world.n_cells)
         self.state = threading.Lock()  # the policy; callbacks never wait long for it
         self.mail = threading.Condition()  # what the callbacks hand the main loop
-        self.inbox: deque[bus.IntentMsg | bus.TrajectoryMsg] = deque()
+        self.inbox: deque[bus.IntentMsg | bus.TrajectoryMsg | tuple[str, bool]] = deque()
         self.journal: Journal | None = None
         self.last_batch: bus.TrajectoryMsg | None = None  # the latest acted on, its ack
         self.last_ack: bus.AckMsg | None = None
@@ -174,6 +174,15 @@ class CoordinatorProcess:
         elif msg is not None:
             self._post(msg)
 
+    def on_agent_alive(self, sample) -> None:
+        try:
+            r = bus.robot_of(str(sample.key_expr))
+        except bus.MessageError:
+            return
+        with self.mail:  # the barrier is the main loop's: hand it over
+            self.inbox.append((r, sample.kind == zenoh.SampleKind.PUT))
+            self.mail.notify()
+
     def on_sim_alive(self, sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
             with self.mail:
@@ -190,7 +199,10 @@ class CoordinatorProcess:
             self.inbox.clear()
         now = time.monotonic()
         for msg in items:
-            if isinstance(msg, bus.IntentMsg):
+            if isinstance(msg, tuple):  # an agent's token came or went
+                robot, there = msg
+                (self.barrier.gone.discard if there else self.barrier.gone.add)(robot)
+            elif isinstance(msg, bus.IntentMsg):
                 self.barrier.add_intent(msg)
             elif msg == self.last_batch:
                 self.ack_again = True  # acted on before (not twice): it missed the ack
@@ -243,6 +255,8 @@ class CoordinatorProcess:
                                            self.on_trajectory),
                 session.liveliness().declare_subscriber(bus.alive_key(f, "sim"),
                                                         self.on_sim_alive),
+                session.liveliness().declare_subscriber(bus.key(f, "alive", "agent", "*"),
+                                                        self.on_agent_alive),
             ]
             ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
             log.info("coordinator ready: %d cells, %d robots", self.world.n_cells,

@@ -145,6 +145,8 @@ class AgentsOnBus:
 
     def returned(self) -> list[str]:
         """Agents reported gone whose token is back (a frozen agent woke up)."""
+        if not self.reported:  # asked every tick: nobody was lost, nothing to look at
+            return []
         with self.lock:
             out = sorted(self.reported & self.alive)
             self.reported -= set(out)
