@@ -80,7 +80,7 @@ def test_a_policy_resumed_mid_run_decides_as_the_one_that_wrote_the_journal(jour
     replayed = replay(resumed, entries[:half])
     assert replayed.last_batch == entries[half - 1].batch
     assert replayed.last_ack == acks[half - 1]
-    assert replayed.taken == {i.encode() for e in entries[:half] for i in e.intents}
+    assert replayed.intents == [i for e in entries[:half] for i in e.intents]
     for entry, expected in zip(entries[half:], acks[half:], strict=True):
         for msg in entry.intents:
             resumed.on_intent(msg)
@@ -115,7 +115,9 @@ def test_intents_sent_again_are_taken_once():
     or one heard already, is not released a second time; one forged with the seq of a
     real one does not shut the real one out."""
     taken = intent("robot_1", 1, [5])
-    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0, taken={taken.encode()})
+    barrier = BatchBarrier(["robot_1", "robot_2"], timeout_s=10.0)
+    barrier.taken_before([taken])
+    assert barrier.heard == {"robot_1": 1, "robot_2": 0}
     forged = intent("robot_2", 1, list(range(100)))
     for msg in [taken, intent("robot_1", 2, [6]), intent("robot_1", 2, [6]), forged,
                 intent("robot_2", 1, [7])]:

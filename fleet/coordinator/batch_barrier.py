@@ -39,6 +39,13 @@ class BatchBarrier:
     def __post_init__(self) -> None:
         self.heard = dict.fromkeys(self.robots, 0)
 
+    def taken_before(self, intents: list[IntentMsg]) -> None:
+        """Intents a previous coordinator took (its journal): not taken again."""
+        for msg in intents:
+            self.taken.add(msg.encode())
+            if msg.robot in self.heard:
+                self.heard[msg.robot] = max(self.heard[msg.robot], msg.seq)
+
     def add_intent(self, msg: IntentMsg) -> None:
         encoded = msg.encode()
         if msg.robot in self.heard and encoded not in self.taken:

@@ -76,23 +76,21 @@ def read_journal(path: Path) -> list[JournalEntry]:
 
 @dataclass
 class Replayed:
-    """What a replay leaves: the last batch (None: empty journal) and its ack, every
-    intent taken (encoded), and the highest seq taken per robot."""
+    """What a replay leaves: the last batch (None: empty journal), its ack, and every
+    intent taken, in order."""
 
     last_batch: TrajectoryMsg | None
     last_ack: AckMsg | None
-    taken: set[bytes]
-    heard: dict[str, int]
+    intents: list[IntentMsg]
 
 
 def replay(policy: CoordinatorPolicy, entries: list[JournalEntry]) -> Replayed:
     """Feed the entries to a fresh policy, as the coordinator fed them."""
-    out = Replayed(None, None, set(), {})
+    out = Replayed(None, None, [])
     for entry in entries:
         for msg in entry.intents:
             policy.on_intent(msg)
-            out.taken.add(msg.encode())
-            out.heard[msg.robot] = max(out.heard.get(msg.robot, 0), msg.seq)
+        out.intents += entry.intents
         out.last_ack = policy.on_batch(entry.batch)
         out.last_batch = entry.batch
     return out

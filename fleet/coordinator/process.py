@@ -70,27 +70,22 @@ class CoordinatorProcess:
         self.last_batch: bus.TrajectoryMsg | None = None  # the latest acted on, its ack
         self.last_ack: bus.AckMsg | None = None
         self.ack_again = False  # the simulator sent that batch again: it missed the ack
-        taken: set[bytes] = set()
-        heard: dict[str, int] = {}
+        self.logged = 0  # policy log lines written so far
+        self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S)
         if run_dir is not None:
             path = run_dir / JOURNAL_NAME
             if resume:
                 entries = read_journal(path)
                 replayed = replay(self.policy, entries)
                 self.last_batch, self.last_ack = replayed.last_batch, replayed.last_ack
-                taken, heard = replayed.taken, replayed.heard
-                self.logged = len(self.policy.log)
+                self.barrier.taken_before(replayed.intents)
+                self.logged = len(self.policy.log)  # the dead one logged those
                 log.info("resumed from %s: %d batches replayed, t=%.1f s, %.1f %% of the "
                          "cells covered", path, len(entries), self.policy.t,
                          self.policy.book.coverage_pct)
             self.journal = Journal(path, fresh=not resume)
-        self.barrier = BatchBarrier(self.robots, bus.BARRIER_TIMEOUT_S, taken=taken)
-        for r, seq in heard.items():
-            if r in self.barrier.heard:
-                self.barrier.heard[r] = seq
         self.final = threading.Event()  # the simulator's last rows came
         self.sim_gone = threading.Event()
-        self.logged = 0  # policy log lines written so far
         self.ros2 = scenario.ros2
         self.grid_frame = grid_frame(self.world)
         self.grids_at = -math.inf  # wall time of the last ROS 2 grids
