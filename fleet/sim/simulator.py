@@ -34,11 +34,11 @@ from scipy import ndimage
 
 from fleet.core.choices import FaultKind
 from fleet.core.footprint import blocked_with_border
-from fleet.core.geometry import segment_is_clear
-from fleet.core.kinematics import DriveLimits, integrate_pose, limited_velocity
+from fleet.core.kinematics import DriveLimits, integrate_pose
 from fleet.core.maps import OccupancyMap
 from fleet.core.robot_base import AHEAD_RAD
 from fleet.sim.lidar import LidarSpec, scan
+from fleet.sim.motion import HIT_NONE, HIT_WALL, move_robots, sense_bodies, wall_clear
 
 CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
 NEAR_RANGE_M = 1.0  # robots sense the nearest other body within this range (proximity)
@@ -141,10 +141,11 @@ class Simulator:
         self.config = config if config is not None else SimConfig()
         self.blocked_padded = blocked_with_border(occ.free)
         # Distance [px] from each (padded) pixel centre to the nearest blocked one: a
-        # motion far from every wall needs no exact check (see _far_from_walls).
+        # motion far from every wall needs no exact check (see fleet.sim.motion.far_from_walls).
         self._wall_distance_px = ndimage.distance_transform_edt(~self.blocked_padded)
         ox, oy, yaw = occ.origin
-        self._frame = (ox, oy, math.cos(yaw), math.sin(yaw), occ.resolution_m, occ.shape[0])
+        self._frame = np.array([ox, oy, math.cos(yaw), math.sin(yaw), occ.resolution_m,
+                                occ.shape[0]], dtype=float)
         for fault in self.config.faults:
             if fault.robot not in self.robots:
                 raise ValueError(f"fault names unknown robot {fault.robot!r}")
@@ -156,6 +157,10 @@ class Simulator:
         self._obstacle_on = np.zeros(len(self.config.obstacles), dtype=bool)
         self._obstacles_now: list[tuple[str, float, float, float]] = []  # this step's
         self._radius = {rid: spec.radius_m for rid, spec in self.robots.items()}
+        self._radii = np.array([spec.radius_m for spec in self.robots.values()])
+        self._limits = np.array([(s.limits.max_speed_mps, s.limits.max_turn_rate_rps,
+                                  s.limits.max_accel_mps2, s.limits.max_angular_accel_rps2)
+                                 for s in self.robots.values()], dtype=float).reshape(-1, 4)
         self._paths = []
         for ob in self.config.obstacles:
             pts = np.asarray(ob.waypoints, dtype=float).reshape(-1, 2)
@@ -167,48 +172,10 @@ class Simulator:
             self._paths.append((pts, cum))
 
     # -- geometry ---------------------------------------------------------------------
-    def _to_px(self, x: float, y: float) -> tuple[float, float]:
-        ox, oy, c, s, res, height = self._frame
-        dx, dy = x - ox, y - oy
-        u = c * dx + s * dy
-        v = -s * dx + c * dy
-        return height - v / res, u / res
-
-    def _far_from_walls(self, a: tuple[float, float], reach_m: float) -> bool:
-        """True when no wall lies within ``reach_m`` [m] of ``a`` (a conservative test on
-        the distance transform; False means: check exactly)."""
-        ar, ac = self._to_px(*a)
-        i, j = math.floor(ar) + 1, math.floor(ac) + 1
-        h, w = self._wall_distance_px.shape
-        # A point lies within sqrt(2)/2 px of its pixel's centre and a blocked square
-        # within sqrt(2)/2 px of its own: farther than reach + 1.5 px, nothing can touch.
-        return (0 <= i < h and 0 <= j < w
-                and self._wall_distance_px[i, j] > reach_m / self._frame[4] + 1.5)
-
-    def _wall_clear(self, a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:
-        if self._far_from_walls(a, radius_m + math.hypot(b[0] - a[0], b[1] - a[1])):
-            return True
-        res = self._frame[4]
-        ar, ac = self._to_px(*a)
-        br, bc = self._to_px(*b)
-        return bool(segment_is_clear(self.blocked_padded, ar, ac, br, bc, radius_m / res))
-
-    def _wall_clearance(self, a: tuple[float, float], low_m: float, high_m: float) -> float:
-        """The largest radius in [low_m, high_m] [m] at which a disk at ``a`` is clear
-        (by bisection, to 1e-7 m; ``low_m`` when even that overlaps)."""
-        for _ in range(40):
-            if high_m - low_m < 1e-7:
-                break
-            mid = 0.5 * (low_m + high_m)
-            if self._wall_clear(a, a, mid):
-                low_m = mid
-            else:
-                high_m = mid
-        return low_m
-
     def pose_is_free(self, x: float, y: float, radius_m: float) -> bool:
         """True when a disk at (x, y) overlaps no wall."""
-        return self._wall_clear((x, y), (x, y), radius_m)
+        return bool(wall_clear(self.blocked_padded, self._wall_distance_px, self._frame,
+                               x, y, x, y, radius_m))
 
     def obstacle_positions(self) -> list[tuple[int, np.ndarray, float]]:
         """(index, centre [m], radius [m]) of the moving obstacles present now."""
@@ -268,16 +235,7 @@ class Simulator:
                 else:
                     st.stalled = True
         self._update_obstacles(dt)
-        for rid, st in self.states.items():
-            if not st.alive or st.stalled:
-                st.v = st.omega = 0.0
-                continue
-            v_cmd, w_cmd = commands.get(rid, (0.0, 0.0))
-            if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
-                v_cmd, w_cmd = 0.0, 0.0
-            spec = self.robots[rid]
-            v, w = limited_velocity(st.v, st.omega, float(v_cmd), float(w_cmd), spec.limits, dt)
-            self._move(st, spec, v, w, dt, t_next)
+        self._move_all(commands, dt, t_next)
         self.t = t_next
         for st in self.states.values():
             st.t = t_next
@@ -285,65 +243,38 @@ class Simulator:
         return self.snapshot()
 
     # -- internals --------------------------------------------------------------------
-    def _move(self, st: RobotState, spec: SimRobot, v: float, w: float, dt: float,
-              t_next: float) -> None:
-        x1, y1, th1 = integrate_pose(st.x, st.y, st.theta, v, w, dt)
-        a = (st.x, st.y)
-        b = (x1, y1)
-        # The arc lies within its sagitta of the chord: check the chord with that margin.
-        sagitta = abs(v * dt) * min(abs(w * dt), math.pi) / 8
-        radius = spec.radius_m + sagitta + CONTACT_GAP_M
-        step_m = math.hypot(x1 - st.x, y1 - st.y)
-        near_wall = not self._far_from_walls(a, radius + step_m)  # else both checks pass
-        if near_wall and not self._wall_clear(a, a, radius):
-            # Already this close (stopped at contact, then the arc margin): it may leave
-            # or slide, but get no closer than it is.
-            radius = self._wall_clearance(a, spec.radius_m, radius)
-        stop = 1.0
-        hit = ""
-        if step_m > 0:
-            if near_wall and not self._wall_clear(a, b, radius):
-                lo, hi = 0.0, 1.0
-                for _ in range(30):
-                    mid = 0.5 * (lo + hi)
-                    if self._wall_clear(a, (a[0] + mid * (b[0] - a[0]),
-                                            a[1] + mid * (b[1] - a[1])), radius):
-                        lo = mid
-                    else:
-                        hi = mid
-                stop, hit = lo, "wall"
-            d0, d1 = b[0] - a[0], b[1] - a[1]
-            dd = d0 * d0 + d1 * d1
-            for name, cx, cy, r_other in self._bodies_except(st.robot):  # robots, obstacles
-                reach = radius + r_other
-                rel0, rel1 = a[0] - cx, a[1] - cy
-                bq = rel0 * d0 + rel1 * d1
-                cq = rel0 * rel0 + rel1 * rel1 - reach * reach
-                if bq >= 0:  # moving away from (or past) this body
-                    continue
-                disc = bq * bq - dd * cq
-                if disc < 0:
-                    continue
-                t_hit = (-bq - math.sqrt(disc)) / dd
-                t_hit = max(t_hit, 0.0)
-                if t_hit < stop:
-                    stop, hit = t_hit, name
-        if hit:
-            st.x = st.x + stop * (x1 - st.x)
-            st.y = st.y + stop * (y1 - st.y)
-            st.theta = st.theta + stop * (th1 - st.theta)
-            st.v = st.omega = 0.0
-            st.collisions += 1
-            self.collisions.append(Collision(t_next, st.robot, hit))
-            v, w = stop * v, stop * w
-        else:
-            st.x, st.y, st.theta = x1, y1, th1
-            st.v, st.omega = v, w
-        st.theta = math.atan2(math.sin(st.theta), math.cos(st.theta))
+    def _move_all(self, commands: dict[str, tuple[float, float]], dt: float,
+                  t_next: float) -> None:
+        """(3) Every robot in id order, by the kernel ``fleet.sim.motion.move_robots``."""
+        states = list(self.states.values())
+        n = len(states)
+        state = np.array([(st.x, st.y, st.theta, st.v, st.omega) for st in states],
+                         dtype=float).reshape(n, 5)
+        moving = np.array([st.alive and not st.stalled for st in states], dtype=bool)
+        asked = [commands.get(st.robot, (0.0, 0.0)) for st in states]
+        asked = [(vc, wc) if math.isfinite(vc) and math.isfinite(wc) else (0.0, 0.0)
+                 for vc, wc in asked]
+        obstacles = np.array([(cx, cy, r) for _, cx, cy, r in self._obstacles_now],
+                             dtype=float).reshape(-1, 3)
+        hit = np.empty(n, dtype=np.int64)
+        driven = np.empty((n, 2))
+        move_robots(state, moving, np.array(asked, dtype=float).reshape(n, 2), self._radii,
+                    self._limits, dt, obstacles, self.blocked_padded, self._wall_distance_px,
+                    self._frame, CONTACT_GAP_M, hit, driven)
         sv, sw = self.config.odometry_noise
-        vo = v * (1.0 + sv * self._rng.standard_normal()) if sv > 0 else v
-        wo = w + sw * self._rng.standard_normal() if sw > 0 else w
-        st.odom = integrate_pose(*st.odom, vo, wo, dt)
+        for st, row, go, what, (vd, wd) in zip(states, state.tolist(), moving.tolist(),
+                                             hit.tolist(), driven.tolist(), strict=True):
+            st.x, st.y, st.theta, st.v, st.omega = row
+            if not go:
+                continue
+            if what != HIT_NONE:
+                st.collisions += 1
+                self.collisions.append(Collision(t_next, st.robot, (
+                    "wall" if what == HIT_WALL else states[what].robot if what < n
+                    else self._obstacles_now[what - n][0])))
+            vo = vd * (1.0 + sv * self._rng.standard_normal()) if sv > 0 else vd
+            wo = wd + sw * self._rng.standard_normal() if sw > 0 else wd
+            st.odom = integrate_pose(*st.odom, vo, wo, dt)
 
     def _update_obstacles(self, dt: float) -> None:
         for i, ob in enumerate(self.config.obstacles):
@@ -369,32 +300,23 @@ class Simulator:
                                for i, c, r in self.obstacle_positions()]
 
     def _sense(self) -> None:
-        ahead_cos = math.cos(AHEAD_RAD)
-        everyone = [(rid, st.x, st.y, self._radius[rid]) for rid, st in self.states.items()]
-        everyone += self._obstacles_now  # nobody moves while the robots sense
-        for k, st in enumerate(self.states.values()):
-            best, offset = NEAR_RANGE_M, None
-            best_ahead, ahead = NEAR_RANGE_M, None
-            hx, hy = math.cos(st.theta), math.sin(st.theta)
-            found = []
-            for j, (_, cx, cy, r_other) in enumerate(everyone):
-                if j == k:
-                    continue
-                dx, dy = cx - st.x, cy - st.y
-                d = math.hypot(dx, dy)
-                gap = d - r_other
-                if gap < NEAR_RANGE_M:
-                    scale = max(gap, 0.0) / max(d, 1e-12)
-                    found.append((gap, (dx * scale, dy * scale)))
-                if gap >= best and gap >= best_ahead:
-                    continue
-                scale = max(gap, 0.0) / max(d, 1e-12)
-                if gap < best:
-                    best, offset = gap, (dx * scale, dy * scale)
-                if gap < best_ahead and (dx * hx + dy * hy) > ahead_cos * max(d, 1e-12):
-                    best_ahead, ahead = gap, (dx * scale, dy * scale)
-            st.nearest = ahead if ahead is not None else offset
-            st.bodies = tuple(o for _, o in sorted(found))
+        """(4) Proximity readings by the kernel ``fleet.sim.motion.sense_bodies``."""
+        states = list(self.states.values())
+        n = len(states)
+        bodies = [(st.x, st.y, self._radius[st.robot], st.theta) for st in states]
+        bodies += [(cx, cy, r, 0.0) for _, cx, cy, r in self._obstacles_now]
+        xyr = np.array(bodies, dtype=float).reshape(-1, 4)
+        gaps = np.empty((n, len(xyr)))
+        offsets = np.zeros((n, len(xyr), 2))
+        nearest = np.empty(n, dtype=np.int64)
+        sense_bodies(xyr[:, 0], xyr[:, 1], xyr[:, 3], n, xyr[:, 0], xyr[:, 1], xyr[:, 2],
+                     NEAR_RANGE_M, math.cos(AHEAD_RAD), gaps, offsets, nearest)
+        inf = math.inf
+        for st, g, o, j in zip(states, gaps.tolist(), offsets.tolist(), nearest.tolist(),
+                                  strict=True):
+            found = sorted((gap, tuple(o[k])) for k, gap in enumerate(g) if gap < inf)
+            st.bodies = tuple(b for _, b in found)
+            st.nearest = tuple(o[j]) if j >= 0 else None
         spec = self.config.lidar
         if spec is None:
             return
