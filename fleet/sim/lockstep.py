@@ -193,7 +193,8 @@ class FleetStepper:
                                  RETRY_TICKS)
 
     def step(self) -> None:
-        self.states = self.sim.step(self.commands)
+        self.sim.advance(self.commands)
+        self.states = self.sim.states  # live: read within the tick, never kept
         self.tick += 1
 
 

@@ -224,7 +224,14 @@ class Simulator:
         return {rid: RobotState(**vars(st)) for rid, st in self.states.items()}
 
     def step(self, commands: dict[str, tuple[float, float]]) -> dict[str, RobotState]:
-        """Advance one dt with (v [m/s], omega [rad/s]) per robot (missing: stop)."""
+        """Advance one dt with (v [m/s], omega [rad/s]) per robot (missing: stop); a copy
+        of the new states."""
+        self.advance(commands)
+        return self.snapshot()
+
+    def advance(self, commands: dict[str, tuple[float, float]]) -> None:
+        """``step`` without the copy: read the new states from ``states`` (they change
+        with the next step)."""
         dt = self.config.dt_s
         t_next = self.t + dt
         for fault in self.config.faults:
@@ -240,7 +247,6 @@ class Simulator:
         for st in self.states.values():
             st.t = t_next
         self._sense()
-        return self.snapshot()
 
     # -- internals --------------------------------------------------------------------
     def _move_all(self, commands: dict[str, tuple[float, float]], dt: float,
