@@ -41,6 +41,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
+from pathlib import Path
 from typing import Annotated, Literal
 
 import msgspec
@@ -415,12 +416,56 @@ def check_endpoint(endpoint: str) -> str:
     return endpoint
 
 
+# The identities of a fleet's processes besides its robots (whose identity is the robot
+# id): the names their TLS certificates carry (``fleet.run.certs``).
+ROLES = ("coordinator", "sim", "supervisor", "viewer")
+
+
+class Tls(msgspec.Struct, frozen=True):
+    """A process's identity on a fleet bus run over mutual TLS: the fleet's CA
+    certificate, and the process's own certificate and private key (PEM file paths).
+    The certificate's common name is the identity the access list knows it by."""
+
+    ca: str
+    cert: str
+    key: str
+
+
+def tls_identity(directory: Path, identity: str) -> Tls:
+    """The TLS files of ``identity`` in a certificate directory (made by `fleet certs`);
+    ValueError with one line when one is missing."""
+    d = Path(directory)
+    files = Tls(ca=str(d / "ca.pem"), cert=str(d / f"{identity}.pem"),
+                key=str(d / f"{identity}.key"))
+    for path in (files.ca, files.cert, files.key):
+        if not Path(path).is_file():
+            raise ValueError(f"no {path}: make the fleet's certificates with "
+                             f"`fleet certs {directory} --robots N` (identity {identity!r})")
+    return files
+
+
+def tls_endpoint(endpoint: str) -> str:
+    """``endpoint`` on the TLS link: tcp/HOST:PORT becomes tls/HOST:PORT, 127.0.0.1 as
+    localhost (the name the fleet's certificates carry)."""
+    proto, _, address = endpoint.partition("/")
+    if proto == "tls":
+        return endpoint
+    host, _, port = address.rpartition(":")
+    if proto != "tcp" or not port:
+        raise ValueError(f"{endpoint!r}: a TLS fleet needs a tcp/HOST:PORT or "
+                         "tls/HOST:PORT endpoint")
+    return f"tls/{'localhost' if host == '127.0.0.1' else host}:{port}"
+
+
 def session_config(mode: str, listen: list[str] | None = None,
                    connect: list[str] | None = None, lease_ms: int = 3000,
-                   timestamping: bool = False):
+                   timestamping: bool = False, tls: Tls | None = None,
+                   access: dict | None = None):
     """A zenoh config: multicast scouting off, a short lease; a client's open gives up
     after CONNECT_ATTEMPT_MS (``open_client`` tries again until it is stopped).
-    ``timestamping``: samples get timestamps (a latched ROS 2 publisher needs them)."""
+    ``timestamping``: samples get timestamps (a latched ROS 2 publisher needs them).
+    ``tls``: links are TLS only, both sides show a certificate of the fleet's CA;
+    ``access``: the router's access-control section (``fleet.coordinator.access``)."""
     import zenoh
 
     conf = zenoh.Config()
@@ -436,12 +481,23 @@ def session_config(mode: str, listen: list[str] | None = None,
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     if timestamping:
         conf.insert_json5("timestamping/enabled", "true")
+    if tls is not None:
+        side = "listen" if listen else "connect"
+        conf.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(tls.ca))
+        conf.insert_json5("transport/link/tls/enable_mtls", "true")
+        conf.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(tls.key))
+        conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(tls.cert))
+    if access is not None:
+        conf.insert_json5("access_control", json.dumps(access))
     return conf
 
 
-def open_client(connect: list[str], stop: threading.Event, log, what: str = "the coordinator"):
+def open_client(connect: list[str], stop: threading.Event, log, what: str = "the coordinator",
+                tls: Tls | None = None):
     """A client session to the router at ``connect``, tried again every second (saying
-    so in the log) until it connects; None when ``stop`` is set first (Ctrl-C, SIGTERM)."""
+    so in the log) until it connects; None when ``stop`` is set first (Ctrl-C, SIGTERM).
+    ``tls``: this process's certificate for a fleet on mutual TLS."""
     import zenoh
 
     for endpoint in connect:
@@ -449,7 +505,7 @@ def open_client(connect: list[str], stop: threading.Event, log, what: str = "the
     said = False
     while not stop.is_set():
         try:
-            return zenoh.open(session_config("client", connect=connect))
+            return zenoh.open(session_config("client", connect=connect, tls=tls))
         except zenoh.ZError:
             if not said:
                 log.info("waiting for %s at %s (Ctrl-C to stop)", what, ", ".join(connect))

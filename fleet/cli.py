@@ -225,6 +225,16 @@ def _process_setup() -> None:
 
 
 ScenarioOption = Annotated[Path, typer.Option("--scenario", help="Fleet scenario JSON.")]
+TLS_NOT_ROS = ("--tls covers the fleet's own keys; ROS 2 robots talk on ROS 2 topics outside "
+               "its access list: run them without --tls")
+TlsOption = Annotated[Path | None, typer.Option(
+    help="A fleet on mutual TLS: the directory of its certificates (`fleet certs`); the "
+         "process shows its own.", metavar="DIR")]
+
+
+def _identity(tls: Path | None, name: str):
+    """This process's TLS files, or None without --tls (a one-line error if missing)."""
+    return guarded(lambda: bus.tls_identity(tls, name)) if tls is not None else None
 
 
 @app.command()
@@ -236,6 +246,7 @@ def coordinator(
     resume: Annotated[Path | None, typer.Option(
         help="Take over a run whose coordinator died: replay RUN_DIR/journal.jsonl, "
              "then go on (listen where the dead one did).", metavar="RUN_DIR")] = None,
+    tls: TlsOption = None,
 ) -> None:
     """Run the fleet coordinator (the zenoh router): regions, coverage map, run record.
 
@@ -247,6 +258,9 @@ def coordinator(
 
     _process_setup()
     guarded(lambda: bus.check_endpoint(listen))
+    identity = _identity(tls, "coordinator")
+    if tls is not None:
+        listen = guarded(lambda: bus.tls_endpoint(listen))
     if scenario_path is None and resume is None:
         fail("give --scenario FILE, or --resume RUN_DIR to take over a run")
     path = scenario_path or resume / "scenario.json"
@@ -259,7 +273,32 @@ def coordinator(
         write_fleet_record(run_dir, scenario, world, trajectories, book, completed, t)
 
     raise typer.Exit(guarded(lambda: run_coordinator(scenario, [listen], stop, record,
-                                                     run_dir, resume is not None)))
+                                                     run_dir, resume is not None, identity)))
+
+
+@app.command()
+def certs(
+    directory: Annotated[Path, typer.Argument(help="Where to write the certificates.")],
+    robots: Annotated[int, typer.Option(help="Robots robot_1..robot_N.", min=0)] = 3,
+    robot_id: Annotated[list[str] | None, typer.Option(
+        "--id", help="A robot id beyond robot_1..robot_N (repeat for more).")] = None,
+    host: Annotated[list[str] | None, typer.Option(
+        help="A host name or address the coordinator is reached at besides localhost "
+             "(repeat for more).")] = None,
+    fleet_name: Annotated[str, typer.Option("--fleet", help="Named in the CA.")] = "fleet",
+) -> None:
+    """Make a fleet's certificate set for `fleet up --tls DIR`: a CA (ca.pem; keep ca.key
+    safe) and a key and certificate per process (coordinator, sim, supervisor, viewer,
+    each robot), named by its identity.  Run again with more --id to add robots."""
+    from fleet.run.certs import CertError, fleet_identities, make_certs
+
+    names = [f"robot_{i + 1}" for i in range(robots)] + list(robot_id or [])
+    try:
+        written = make_certs(directory, fleet_identities(names), list(host or []), fleet_name)
+    except (CertError, OSError) as exc:
+        fail(str(exc))
+    err.print(escape(f"{len(written)} certificates and ca.pem in {directory}: "
+                     f"fleet up --tls {directory} --robots {robots}"))
 
 
 @app.command()
@@ -274,6 +313,7 @@ def sim(
     robots_only: Annotated[bool, typer.Option(
         help="Only the robots, as ROS 2 robots (odom, scan, cmd_vel), paced: a stand-in "
              "for real robots, followed by `fleet track`.")] = False,
+    tls: TlsOption = None,
 ) -> None:
     """Run the simulator process: robot states on the sim clock, commands in."""
     import msgspec
@@ -286,9 +326,13 @@ def sim(
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     if ros2 and scenario.ros2 is None:
         scenario = msgspec.structs.replace(scenario, ros2=Ros2Settings())
+    if tls is not None and (robots_only or scenario.ros2 is not None):
+        fail(TLS_NOT_ROS)
+    identity = _identity(tls, "sim")
     stop = _stop_on_signals()
-    run = run_ros_robots if robots_only else run_sim
-    raise typer.Exit(guarded(lambda: run(scenario, [connect], stop)))
+    if robots_only:
+        raise typer.Exit(guarded(lambda: run_ros_robots(scenario, [connect], stop)))
+    raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop, tls=identity)))
 
 
 @app.command()
@@ -318,6 +362,7 @@ def view(
         None,
     grpc: Annotated[str | None, typer.Option(
         help="Stream to a viewer, e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
+    tls: TlsOption = None,
 ) -> None:
     """Run the viewer feed: record the fleet from the bus into Rerun."""
     from fleet.core.fleet_scenario import load_fleet_scenario
@@ -327,12 +372,14 @@ def view(
     if save is None and grpc is None:
         fail("give --save FILE.rrd and/or --grpc URL: the view needs somewhere to go")
     guarded(lambda: bus.check_endpoint(connect))
+    identity = _identity(tls, "viewer")
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     if save is not None:
         guarded(lambda: save.parent.mkdir(parents=True, exist_ok=True))
     stop = _stop_on_signals()
     raise typer.Exit(guarded(lambda: run_viewer(scenario, [connect], stop,
-                                                str(save) if save else None, grpc)))
+                                                str(save) if save else None, grpc,
+                                                tls=identity)))
 
 
 @app.command()
@@ -472,6 +519,10 @@ def up(
     listen: Annotated[str | None, typer.Option(
         help="Zenoh endpoint the coordinator listens on (default: a free port on "
              "loopback), e.g. tcp/0.0.0.0:7447 for robots on the network.")] = None,
+    tls: Annotated[Path | None, typer.Option(
+        help="Run the bus over mutual TLS with the certificates in DIR (`fleet certs DIR "
+             "--robots N`): each process shows its own, the coordinator lets each publish "
+             "only its own keys.", metavar="DIR")] = None,
 ) -> None:
     """Start coordinator, simulator and one agent per robot; cover the floor; report."""
     from fleet.core.fleet_scenario import (
@@ -487,6 +538,8 @@ def up(
     if listen is not None:
         guarded(lambda: bus.check_endpoint(listen))
     ros2 = ros2 or real_robots
+    if tls is not None and ros2:
+        fail(TLS_NOT_ROS)
     file_data = guarded(lambda: read_config_file(config)) if config is not None else {}
     if config is not None and isinstance(file_data.get("map"), str):
         file_data["map"] = str(config.parent / file_data["map"])  # relative to the file
@@ -520,6 +573,14 @@ def up(
         speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
         rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()),
         ros2=cfg.ros2 or (Ros2Settings() if ros2 else None))
+    if tls is not None:
+        if scenario.ros2 is not None:
+            fail(TLS_NOT_ROS)
+        tls = tls.resolve()
+        for name in [*bus.ROLES, *scenario.robot_ids]:
+            _identity(tls, name)  # all there before anything starts
+        if listen is not None:
+            listen = guarded(lambda: bus.tls_endpoint(listen))
     _interrupt_on_signals()  # from here on, Ctrl-C and SIGTERM stop the fleet
     over = f", over ROS 2 ({scenario.ros2.keys} keys)" if scenario.ros2 else ""
     over += ", real robots" if real_robots else ""
@@ -546,7 +607,7 @@ def up(
 
         try:
             code = supervise(scenario, out_dir, on_progress, view_args or None, real_robots,
-                             listen)
+                             listen, tls)
         except KeyboardInterrupt:
             code = 130
     if not view_args and recording and (out_dir / "run.json").exists():

@@ -146,10 +146,12 @@ class Inbox:
 
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
-              stop: threading.Event, ros: RosRobot | None = None) -> int:
+              stop: threading.Event, ros: RosRobot | None = None,
+              tls: bus.Tls | None = None) -> int:
     """Plan and drive ``robot`` until the run is over; ``ros``: the robot is a ROS 2
     robot, driven from this process (``robot_agent.ros_driver``) instead of by a base
-    on the event and route keys."""
+    on the event and route keys; ``tls``: the robot's certificate (a fleet on mutual
+    TLS)."""
     f = scenario.fleet
     if robot not in scenario.robots:
         raise ValueError(f"robot {robot!r} is not in the scenario ({', '.join(scenario.robots)})")
@@ -161,7 +163,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     inbox = Inbox(brain, ranks)
     ctx = bus.FleetContext(frozenset(scenario.robot_ids), world.n_cells)
     events: queue.Queue[tuple[float, bus.EventMsg]] = queue.Queue()
-    session = bus.open_client(connect, stop, log)
+    session = bus.open_client(connect, stop, log, tls=tls)
     if session is None:
         return 130  # stopped before the coordinator was there
     with session:

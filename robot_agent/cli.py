@@ -65,6 +65,9 @@ def run(
         = None,
     sim_time: Annotated[bool, typer.Option(
         help="Odometry stamps are a simulator's clock: no wall-clock staleness.")] = False,
+    tls: Annotated[Path | None, typer.Option(
+        help="A fleet on mutual TLS: the directory of its certificates (`fleet certs`); "
+             "the agent shows <id>.pem.", metavar="DIR")] = None,
 ) -> None:
     """Run this robot's agent on the bus: plan its region, drive it, report coverage."""
     import logging
@@ -72,7 +75,7 @@ def run(
     import threading
 
     from fleet import bus
-    from fleet.core.errors import guarded
+    from fleet.core.errors import fail, guarded
     from fleet.core.fleet_scenario import load_fleet_scenario
     from robot_agent.agent_process import run_agent
 
@@ -80,6 +83,12 @@ def run(
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     guarded(lambda: bus.check_endpoint(connect))
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
+    identity = None
+    if tls is not None:
+        if robot == RobotKind.ROS2:
+            fail("--tls is for robots on the fleet's keys; a ROS 2 robot's topics are outside "
+                 "the fleet's access list: run it without --tls")
+        identity = guarded(lambda: bus.tls_identity(tls, robot_id))
     ros = None
     if robot == RobotKind.ROS2:
         ros = guarded(lambda: ros_robot(scenario, robot_id, ros_namespace, ros_keys, ros_domain,
@@ -88,7 +97,8 @@ def run(
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     bus.exit_with_parent()
-    raise typer.Exit(guarded(lambda: run_agent(scenario, robot_id, [connect], stop, ros)))
+    raise typer.Exit(guarded(lambda: run_agent(scenario, robot_id, [connect], stop, ros,
+                                               identity)))
 
 
 def ros_robot(scenario, robot_id: str, namespace: str | None, keys: RosKeys | None,

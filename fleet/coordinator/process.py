@@ -32,6 +32,7 @@ import numpy as np
 import zenoh
 
 from fleet import bus
+from fleet.coordinator.access import fleet_access
 from fleet.coordinator.batch_barrier import BatchBarrier
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.journal import JOURNAL_NAME, Journal, read_journal, replay
@@ -228,13 +229,15 @@ class CoordinatorProcess:
         self.logged = len(self.policy.log)
         return ack
 
-    def run(self, listen: list[str], write_record) -> int:
+    def run(self, listen: list[str], write_record, tls: bus.Tls | None = None) -> int:
         """Coordinate the fleet until completion, ``stop`` or the sim-time limit; 0 when
-        complete."""
+        complete.  ``tls``: listen on mutual TLS only, with the fleet's access list."""
         f = self.f
         codec = RosCodec()
+        access = fleet_access(f, self.robots) if tls is not None else None
         with zenoh.open(bus.session_config("router", listen=listen,
-                                           timestamping=self.ros2 is not None)) as session:
+                                           timestamping=self.ros2 is not None, tls=tls,
+                                           access=access)) as session:
             views = self.ros_views(session)
             assign_pubs = {r: bus.publisher(session, bus.assign_key(f, r)) for r in self.robots}
             ack_pub = bus.publisher(session, bus.key(f, "sim", "ack"))
@@ -254,8 +257,9 @@ class CoordinatorProcess:
                                                         self.on_agent_alive),
             ]
             ready = session.liveliness().declare_token(bus.alive_key(f, "coordinator"))
-            log.info("coordinator ready: %d cells, %d robots", self.world.n_cells,
-                     len(self.robots))
+            log.info("coordinator ready on %s%s: %d cells, %d robots", ", ".join(listen),
+                     " (mutual TLS, access list)" if tls is not None else "",
+                     self.world.n_cells, len(self.robots))
             reason = self.last_ack.end if self.last_ack is not None else ""
             last_progress = 0.0
             while not reason and not self.stop.is_set():
@@ -300,7 +304,9 @@ class CoordinatorProcess:
 
 
 def run_coordinator(scenario: FleetScenario, listen: list[str], stop: threading.Event,
-                    write_record, run_dir: Path | None = None, resume: bool = False) -> int:
+                    write_record, run_dir: Path | None = None, resume: bool = False,
+                    tls: bus.Tls | None = None) -> int:
     """Coordinate a fleet until completion, ``stop`` or the sim-time limit; 0 when
-    complete.  ``run_dir``: journal there; ``resume``: replay its journal first."""
-    return CoordinatorProcess(scenario, stop, run_dir, resume).run(listen, write_record)
+    complete.  ``run_dir``: journal there; ``resume``: replay its journal first;
+    ``tls``: the coordinator's certificate (a fleet on mutual TLS)."""
+    return CoordinatorProcess(scenario, stop, run_dir, resume).run(listen, write_record, tls)

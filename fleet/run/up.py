@@ -29,11 +29,12 @@ COORDINATOR_RESTARTS = 3  # a coordinator that keeps dying ends the run
 
 
 def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
-                  view_args: list[str] | None = None, real_robots: bool = False
-                  ) -> dict[str, list[str]]:
+                  view_args: list[str] | None = None, real_robots: bool = False,
+                  tls_dir: Path | None = None) -> dict[str, list[str]]:
     """The command line of every part; ``view_args`` (e.g. ``["--save", "a.rrd"]``) adds
     the viewer feed; ``real_robots``: the robots are ROS 2 robots out there, followed by
-    the tracker instead of simulated."""
+    the tracker instead of simulated; ``tls_dir``: every part shows its own certificate
+    from there (a fleet on mutual TLS)."""
     py = sys.executable
     world = ["track"] if real_robots else ["sim"]
     parts = {"coordinator": [py, "-m", "fleet.cli", "coordinator", "--scenario",
@@ -52,6 +53,8 @@ def part_commands(scenario_path: Path, scenario: FleetScenario, endpoint: str,
     if view_args:
         parts["viewer"] = [py, "-m", "fleet.cli", "view", "--scenario", str(scenario_path),
                            "--connect", endpoint, *view_args]
+    if tls_dir is not None:
+        parts = {name: [*cmd, "--tls", str(tls_dir)] for name, cmd in parts.items()}
     return parts
 
 
@@ -72,10 +75,10 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 15.0) -> None:
         p.wait()
 
 
-def resume_command(out: Path, endpoint: str) -> list[str]:
+def resume_command(out: Path, endpoint: str, tls_dir: Path | None = None) -> list[str]:
     """The command line of a coordinator that takes over the run in ``out``."""
     return [sys.executable, "-m", "fleet.cli", "coordinator", "--resume", str(out),
-            "--listen", endpoint]
+            "--listen", endpoint, *(["--tls", str(tls_dir)] if tls_dir is not None else [])]
 
 
 def start_part(name: str, cmd: list[str], out: Path, append: bool = False
@@ -93,21 +96,23 @@ def killed(code: int | None) -> bool:
 
 
 def launch(scenario: FleetScenario, out: Path, view_args: list[str] | None = None,
-           real_robots: bool = False, endpoint: str | None = None
-           ) -> tuple[dict[str, subprocess.Popen], str]:
+           real_robots: bool = False, endpoint: str | None = None,
+           tls_dir: Path | None = None) -> tuple[dict[str, subprocess.Popen], str]:
     """Write the scenario into ``out`` and start every part; returns (processes, endpoint).
 
     Each part logs to ``out/<part>.log``; the coordinator listens on ``endpoint``
-    (default: a free port on loopback).
+    (default: a free port on loopback; with ``tls_dir``, on TLS only).
     """
     out.mkdir(parents=True, exist_ok=True)
     scenario_path = out / "scenario.json"
     scenario.save(scenario_path)
     endpoint = endpoint or f"tcp/127.0.0.1:{bus.free_port()}"
+    if tls_dir is not None:
+        endpoint = bus.tls_endpoint(endpoint)
     procs: dict[str, subprocess.Popen] = {}
     try:
         for name, cmd in part_commands(scenario_path, scenario, endpoint, view_args,
-                                       real_robots).items():
+                                       real_robots, tls_dir).items():
             procs[name] = start_part(name, cmd, out)
     except BaseException:
         stop_all(procs)
@@ -117,15 +122,17 @@ def launch(scenario: FleetScenario, out: Path, view_args: list[str] | None = Non
 
 def supervise(scenario: FleetScenario, out: Path, on_progress=None,
               view_args: list[str] | None = None, real_robots: bool = False,
-              endpoint: str | None = None) -> int:
+              endpoint: str | None = None, tls_dir: Path | None = None) -> int:
     """Run the fleet to its end; returns the coordinator's exit code (0 = complete).
 
     A lost agent is the coordinator's business (its work goes to the others); a
     coordinator killed by a signal is restarted from its journal (up to
     COORDINATOR_RESTARTS times); a coordinator that exits or a simulator that fails ends
-    the run; a viewer feed that fails does not.
+    the run; a viewer feed that fails does not.  ``tls_dir``: the fleet's certificates
+    (`fleet certs`): the bus runs over mutual TLS with the coordinator's access list.
     """
-    procs, endpoint = launch(scenario, out, view_args, real_robots, endpoint)
+    procs, endpoint = launch(scenario, out, view_args, real_robots, endpoint, tls_dir)
+    identity = bus.tls_identity(tls_dir, "supervisor") if tls_dir is not None else None
     world = procs["track" if real_robots else "sim"]
     progress_stop = threading.Event()
     watcher = None
@@ -134,7 +141,7 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
         if on_progress is not None:
             watcher = threading.Thread(target=_watch_progress,
                                        args=(scenario.fleet, endpoint, on_progress,
-                                             progress_stop), daemon=True)
+                                             progress_stop, identity), daemon=True)
             watcher.start()
         while True:
             code = procs["coordinator"].poll()
@@ -142,8 +149,8 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
                 restarts += 1
                 log.warning("the coordinator was killed (signal %d); restarting it from "
                             "its journal (%d of %d)", -code, restarts, COORDINATOR_RESTARTS)
-                procs["coordinator"] = start_part("coordinator", resume_command(out, endpoint),
-                                                  out, append=True)
+                procs["coordinator"] = start_part(
+                    "coordinator", resume_command(out, endpoint, tls_dir), out, append=True)
                 continue
             if code is not None:
                 if "viewer" in procs:
@@ -161,7 +168,8 @@ def supervise(scenario: FleetScenario, out: Path, on_progress=None,
         stop_all(procs)
 
 
-def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Event) -> None:
+def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Event,
+                    tls: bus.Tls | None = None) -> None:
     def on_sample(sample) -> None:
         try:
             msg = bus.decode(sample.payload.to_bytes(), bus.ProgressMsg)
@@ -169,7 +177,7 @@ def _watch_progress(fleet: str, endpoint: str, on_progress, stop: threading.Even
             return
         on_progress(msg)
 
-    session = bus.open_client([endpoint], stop, log)
+    session = bus.open_client([endpoint], stop, log, tls=tls)
     if session is None:
         return
     with session:

@@ -255,8 +255,9 @@ class CoordinatorOnBus:
 
 
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
-            reply_timeout_s: float = REPLY_TIMEOUT_S) -> int:
-    """Simulate the fleet's robots on the bus until the coordinator ends the run."""
+            reply_timeout_s: float = REPLY_TIMEOUT_S, tls: bus.Tls | None = None) -> int:
+    """Simulate the fleet's robots on the bus until the coordinator ends the run;
+    ``tls``: the simulator's certificate (a fleet on mutual TLS)."""
     f = scenario.fleet
     occ = load_map(scenario.map)  # (1)
     robots = scenario.robot_ids
@@ -267,7 +268,7 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots}, config)
     starts = {r: scenario.start(r) for r in robots}
     stepper = FleetStepper(sim, starts, scenario.seed, counts_answers=ros2 is None)
-    session = bus.open_client(connect, stop, log)
+    session = bus.open_client(connect, stop, log, tls=tls)
     if session is None:
         return 130  # stopped before the coordinator was there
     with session:

@@ -37,8 +37,9 @@ def rows_of(msg: bus.TrajectoryMsg, robots: list[str]) -> dict[str, np.ndarray]:
 
 def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Event,
                save: str | None = None, grpc_url: str | None = None,
-               pacer: GridPacer | None = None) -> int:
-    """Record the fleet's run from the bus until it is over; 0 when it saw the end."""
+               pacer: GridPacer | None = None, tls: bus.Tls | None = None) -> int:
+    """Record the fleet's run from the bus until it is over; 0 when it saw the end.
+    ``tls``: the viewer's certificate (a fleet on mutual TLS)."""
     f = scenario.fleet
     occ = load_map(scenario.map)
     first = scenario.start(scenario.robot_ids[0])
@@ -60,7 +61,7 @@ def run_viewer(scenario: FleetScenario, connect: list[str], stop: threading.Even
                 inbox.put(msg)
         return on_sample
 
-    session = bus.open_client(connect, stop, log)
+    session = bus.open_client(connect, stop, log, tls=tls)
     if session is None:
         return 130  # stopped before the coordinator was there
     with session:
