@@ -172,7 +172,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         work = threading.Lock()  # one decision at a time, in the order events came
         recent: collections.deque[bytes] = collections.deque(maxlen=RESEND_INTENTS)
-        stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0, "waited": 0}
+        stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0, "waited": 0,
+                 "gave_up": 0}
 
         def answer(heard_at: float, event: bus.EventMsg) -> None:
             """(4) Decide on an event and publish the route, then the intent."""
@@ -198,6 +199,11 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 log.info("%s: %d events (%d waited for peers), %.3f ms deciding, %.3f ms from "
                          "event to answer", robot, n, stats["waited"], 1e3 * stats["spent"] / n,
                          1e3 * stats["turnaround"] / n)
+            gave_up = sum(brain.given_up.values())
+            if gave_up > stats["gave_up"]:
+                stats["gave_up"] = gave_up
+                log.info("%s: t=%.1f completion points given up: %s", robot, event.t,
+                         ", ".join(f"{n} {why}" for why, n in brain.given_up.items() if n))
 
         def on_event(sample) -> None:
             msg = bus.decode_sample(sample, bus.EventMsg, log, ctx)

@@ -49,6 +49,13 @@ YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority s
 LOOKAHEAD_M = 0.15
 
 
+class GiveUp(StrEnum):
+    """Why a robot gave a completion point up."""
+
+    NO_ROUTE = "no route"  # no collision-free route from where it stands
+    PEER_PARKED = "peer parked"  # every point left is by a peer, for longer than patience
+
+
 class Mode(StrEnum):
     """What the robot is doing, as its peers and the coordinator see it."""
 
@@ -123,6 +130,7 @@ class AgentBrain:
         self.mode = Mode.STARTING
         self.early = False  # the robot has arrived, for planning, at the route it drives out
         self.extension_seq: int | None = None  # the event whose answer appended a move
+        self.given_up = dict.fromkeys(GiveUp, 0)  # completion points given up, by reason
 
     # -- inputs from the bus ---------------------------------------------------------
     def assign(self, cells: list[int], revision: int) -> None:
@@ -194,6 +202,7 @@ class AgentBrain:
                 route = self._route_to(here, goal, static)
             if route is not None:
                 return route
+            self.given_up[GiveUp.NO_ROUTE] += 1
         return None
 
     def _route_to(self, here: np.ndarray, goal: np.ndarray,
@@ -448,6 +457,7 @@ class AgentBrain:
             self.mode = Mode.WAITING
             if self.waited > self.patience_ticks:  # a peer parks by the last points
                 self.tried.append(self.visits.pop(0)[:2].copy())
+                self.given_up[GiveUp.PEER_PARKED] += 1
                 self.waited = 0
             return self._hold(WAIT_WAKE_TICKS, newly)
         if not self.route and not self.targets().any() and not self.visits:

@@ -7,7 +7,7 @@ import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import SMALL_MAP
 
-from fleet.bus import IntentMsg, TrajectoryMsg
+from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import share_points
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
@@ -287,3 +287,44 @@ def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
     brain.lost_peer("robot_2", *starts["robot_2"][:2])
     apply_ack(brain, ack)
     assert "robot_2" not in brain.bodies
+
+
+def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_lost(small_world):
+    """robot_3's agent dies just after the cells are covered, before it has heard of its
+    completion points: its last intent says idle with none.  That stale intent must not
+    count as a robot that ran out of points (the points were once dropped as given up,
+    and the run ended "complete" with a third of the wall band unswept, 92.9 % on the
+    bundled map through the bus); when robot_3 is lost its points go to the others."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    tick = 0
+
+    def batch(t: float, **kw) -> AckMsg:
+        nonlocal tick
+        tick += 20
+        rows = {r: [[t, *starts[r][:2], 0.0]] for r in robots}
+        return policy.on_batch(TrajectoryMsg(tick=tick, rows=rows, **kw))
+
+    def intent(r: str, mode: str, visits: int) -> None:
+        policy.on_intent(IntentMsg(robot=r, seq=tick + 1, tick=tick + 1, cell=-1, mode=mode,
+                                   x=starts[r][0], y=starts[r][1], visits=visits))
+
+    batch(1.0)
+    for r in robots:
+        intent(r, "idle", 0)  # robot_3's last word
+    policy.book.merge(list(range(world.n_cells)))  # every cell covered
+    ack = batch(2.0)
+    assert ack.visits and policy.visits.pending("robot_3") > 0
+    held = policy.visits.pending("robot_3")
+    for k in range(1, 12):  # well past the re-share cooldown; robot_3 says nothing more
+        for r in ("robot_1", "robot_2"):
+            intent(r, "completing", 5)
+        ack = batch(2.0 + k)
+        assert ack.end == ""
+    assert policy.visits.pending("robot_3") == held
+    ack = batch(14.0, lost=["robot_3"])
+    assert ack.end == "" and policy.visits.pending("robot_3") == 0
+    handed = sum(len(ack.visits.get(r, [])) for r in ("robot_1", "robot_2"))
+    assert handed >= held

@@ -161,12 +161,17 @@ class CoordinatorPolicy:
             self.repartitions += 1
             ack.assignments = self.assignments()
             self.log.append(f"t={self.t:.1f} rebalanced for {', '.join(idle)}")
-        if idle and cooled and self.completing_t is not None and \
-                self.visits.reshare_if_idle(self.world, self.here(), idle):  # (3)
+        # Out of points is what a robot says after it heard of its points: an intent from
+        # before (its agent died, or it is slow) says nothing about them.
+        informed = [r for r in idle if self.points_known_from is not None
+                    and self.intents[r].tick >= self.points_known_from]
+        if informed and cooled and self.completing_t is not None and \
+                self.visits.reshare_if_idle(self.world, self.here(), informed):  # (3)
             self.last_rebalance = self.t
             ack.visits = self.visit_points()
             self._points_sent(batch.tick)
-            self.log.append(f"t={self.t:.1f} completion points re-shared for {', '.join(idle)}")
+            self.log.append(f"t={self.t:.1f} completion points re-shared for "
+                            f"{', '.join(informed)}")
         if self.book.complete and self.completing_t is None:
             self.completing_t = self.t
             self.last_rebalance = self.t  # idle robots have not heard of their points yet
