@@ -1,0 +1,99 @@
+"""A robot lost at any moment, through the bus (issue 13, item 1): a robot's agent is
+killed (SIGKILL) in each phase of a run, lockstep and paced, at a moment drawn from a
+seeded generator; the others cover the floor without it.
+
+The moment is counted in trajectory batches the coordinator has journaled (one per
+second of sim time), so the draw fixes the phase and roughly the sim time; in lockstep
+the exact tick still depends on when the test sees the journal grow.  The in-process
+twin that kills at exact ticks is ``benchmarks/bench_loss.py``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import time
+from enum import StrEnum
+
+import msgspec
+import numpy as np
+import pytest
+from conftest import BUNDLED_MAP, SMALL_MAP
+from test_fleet_runtime import (
+    check_record,
+    journal_lines,
+    no_process_left,
+    scenario_for,
+    wait_for_line,
+)
+
+from fleet.run.up import launch, stop_all
+
+# Lockstep runs on the bundled map (1661 s of sim time with 3 robots: its completion
+# phase lasts seconds of wall time, long enough to be hit), paced ones on
+# turtlebot3_world (314 s: 16 s of wall time at 20x).
+MAPS = {None: (BUNDLED_MAP, 1600), 20.0: (SMALL_MAP, 300)}  # speed -> (map, batches)
+
+
+class Phase(StrEnum):
+    START = "start"  # just after every agent joined
+    EARLY = "early"
+    MID = "mid"
+    COMPLETION = "completion"  # the cells are covered, the wall band is being swept
+
+
+def kill_moment(phase: Phase, rng: np.random.Generator, makespan_batches: int) -> int:
+    """The journal line (batch) after which the agent is killed; for COMPLETION, the
+    batches after the coordinator says the cells are covered."""
+    low, high = {Phase.START: (1, 3), Phase.EARLY: (0.05, 0.15), Phase.MID: (0.4, 0.6),
+                 Phase.COMPLETION: (0, 5)}[phase]
+    if phase in (Phase.START, Phase.COMPLETION):
+        return int(rng.integers(low, high + 1))
+    return int(rng.uniform(low, high) * makespan_batches)
+
+
+def wait_journal(path, lines: int, deadline_s: float) -> None:
+    t0 = time.monotonic()
+    while journal_lines(path) < lines:
+        assert time.monotonic() - t0 < deadline_s, f"the run never reached batch {lines}"
+        time.sleep(0.005)
+
+
+@pytest.mark.parametrize("speed", [None, 20.0], ids=["lockstep", "paced20x"])
+@pytest.mark.parametrize("phase", list(Phase))
+def test_a_robot_lost_in_any_phase_leaves_the_floor_to_the_others(tmp_path, phase, speed):
+    rng = np.random.default_rng([list(Phase).index(phase), 0 if speed is None else 1])
+    victim = f"robot_{int(rng.integers(1, 4))}"
+    map_path, batches = MAPS[speed]
+    at = kill_moment(phase, rng, batches)
+    out = tmp_path / "run"
+    scenario = msgspec.structs.replace(scenario_for(out, map_path=map_path), speed=speed)
+    procs, _ = launch(scenario, out)
+    try:
+        journal = out / "journal.jsonl"
+        if phase == Phase.COMPLETION:
+            covered = wait_for_line(out / "coordinator.log", "cells covered", 180.0)
+            assert covered is not None, "the cells were never covered"
+            at += journal_lines(journal)
+        wait_journal(journal, at, 180.0)
+        with contextlib.suppress(ProcessLookupError):  # a run that just ended
+            os.killpg(procs[victim].pid, signal.SIGKILL)
+        killed_at = journal_lines(journal)
+        procs["coordinator"].wait(timeout=300)
+        assert procs["coordinator"].returncode == 0
+        for name, p in procs.items():
+            if name != victim:
+                assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+    finally:
+        stop_all(procs)
+    result = check_record(out)  # no wall overlap, centres never closer than two radii
+    record = result["record"]
+    # Killed before the run was over: lost; killed as it ended, the run may have
+    # finished first.
+    if killed_at < record["metrics"]["makespan_s"] - 2:
+        assert record["params"]["lost"] == [victim]
+        assert f"{victim} lost" in (out / "coordinator.log").read_text()
+    assert record["completed"] is True
+    assert result["coverage"] >= 95.0
+    assert no_process_left(str(out / "scenario.json"))
