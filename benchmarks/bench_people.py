@@ -6,7 +6,7 @@ Two people (0.2 m radius) walk loops across the bundled map, at 0.4 and 0.3 m/s,
 from t = 5 s and one from t = 20 s, on straight lines through its open rooms; the same
 loop and policy as `fleet up` run the fleet.  Prints one markdown row: completed,
 makespan [sim s], coverage of the footprint-reachable floor recomputed by the tests'
-checker (pixel centres), on the 1 cm grid, and the contacts with the people and
+checker (pixel centres), on the 1 cm grid, and the contacts with the people, the walls and
 between robots (the simulator stops a robot at contact; people wait rather than walk
 into a robot).
 """
@@ -45,12 +45,13 @@ def main() -> None:
     fine = fine_coverage(occ, 0.15, 0.3, list(result.trajectories.values()))
     people = sum(1 for c in sim.collisions if c.with_what.startswith("obstacle"))
     robots = sum(1 for c in sim.collisions if c.with_what in starts)
+    walls = sum(1 for c in sim.collisions if c.with_what == "wall")
     print("| robots | completed | makespan s | recomputed coverage % | 1 cm coverage % | "
-          "contacts with people | contacts between robots |")
-    print("|---|---|---|---|---|---|---|")
+          "contacts with people | contacts between robots | contacts with walls |")
+    print("|---|---|---|---|---|---|---|---|")
     print(f"| {args.robots} | {result.completed} | {result.makespan_s:.0f} | "
           f"{recomputed_coverage(occ, result):.2f} | {fine.coverage_pct:.2f} | {people} | "
-          f"{robots} |")
+          f"{robots} | {walls} |")
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ simulator ticks, so the brain behaves the same whenever it is asked.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -41,6 +42,7 @@ from robot_agent.planner import (
 )
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
+LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
 YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
@@ -126,6 +128,7 @@ class AgentBrain:
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
         self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
+        self.resume_at = (np.nan, np.nan)  # where the robot stood at that visit [m]
         self.pending_resume: tuple[int, int] | None = None
         self.mode = Mode.STARTING
         self.early = False  # the robot has arrived, for planning, at the route it drives out
@@ -391,7 +394,11 @@ class AgentBrain:
         if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
             self.early = False
             self._abandon_move()
-            if event == EventKind.BUMPED:
+            # Given up on the way, off the visit point it stood at: routes no longer start
+            # from that point's origin (one that did drove into a wall from where the
+            # robot was held, bundled map, 3 robots, a peer lost in the completion tour).
+            if event == EventKind.BUMPED or \
+                    math.hypot(x - self.resume_at[0], y - self.resume_at[1]) > LEFT_VISIT_M:
                 self.resume = None
         elif event == EventKind.DONE and self.driving:
             self.driving = False
@@ -405,7 +412,7 @@ class AgentBrain:
                 newly += self._arrive()
                 self.resume = None
             else:
-                self.resume = self.pending_resume
+                self.resume, self.resume_at = self.pending_resume, (x, y)
         elif (event == EventKind.WAKE and self.driving) or event == EventKind.REJOINED:
             # The base stands without a route: the answer that gave it one never came
             # (lost with a restarted coordinator, the router), or this robot counted as
