@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
-from conftest import SMALL_MAP
+from conftest import BUNDLED_MAP, SMALL_MAP
 
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import share_points
@@ -140,6 +140,18 @@ def test_an_agent_killed_at_any_moment_leaves_no_floor_behind(small_world, victi
     assert end == "complete"
     assert any(f"{victim} lost" in e for e in result.events)
     assert recomputed_coverage(occ, result) >= 96.0
+    assert_never_touching(occ, result)
+
+
+def test_no_completion_route_drives_into_a_wall_after_a_route_was_given_up():
+    """Bundled map, robot_3's agent killed in the completion tour (1300 s): robot_1,
+    held on its way from a visit point, once planned its next route from that point's
+    origin, and the unchecked leg from where it was held ran into a wall."""
+    occ = load_map(BUNDLED_MAP)
+    world = build_world(occ, RobotSpec(0.15), "center")
+    end, result = run_with_agent_killed(occ, world, 1300.0, victim="robot_3")
+    assert end == "complete"
+    assert result.collisions == 0
     assert_never_touching(occ, result)
 
 
