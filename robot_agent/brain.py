@@ -43,6 +43,7 @@ from robot_agent.planner import (
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
 LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
+OFF_ANCHOR_M = 0.05  # a robot this far from its cell's anchor gets a checked lead-in
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
 YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
@@ -159,6 +160,8 @@ class AgentBrain:
         """A lost peer takes part again: its body is a robot again (its intents say
         where it is)."""
         self.bodies.pop(robot, None)
+        if self.body_xy.pop(robot, None) is not None:  # no longer a body to route round
+            self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
 
     def lost_peer(self, robot: str, x: float, y: float) -> None:
         """A peer is lost, its body standing at (x, y) [m]: it blocks exactly the cells
@@ -444,7 +447,9 @@ class AgentBrain:
         self.early = True
         if not self.route and not self.targets().any():
             return Decision(go_on.waypoints, 0, newly, append=True)
-        decision = self._next(x, y, newly)
+        # Planned from the anchor it is about to reach: what is appended starts there.
+        ax, ay = self.world.to_xy(self.world.grid.anchors[self.state.cell][None, :])[0]
+        decision = self._next(float(ax), float(ay), newly)
         if self.target < 0 or not len(decision.waypoints):
             self.driving = True  # the base drives on to the old end and reports done
             return Decision(go_on.waypoints, 0, decision.covered, append=True)
@@ -495,10 +500,50 @@ class AgentBrain:
         self.waited = 0
         self.route.pop(0)
         self.mode = Mode.MOVING
-        move = self._follow(self.world.route_xy([self.state.cell, nxt], straighten=False), nxt,
-                            newly)
+        points = self._lead_in(x, y, self.world.route_xy([self.state.cell, nxt],
+                                                         straighten=False))
+        move = self._follow(points, nxt, newly)
         move.lookahead_m = LOOKAHEAD_M
         return move
+
+    def _lead_in(self, x: float, y: float, points: np.ndarray) -> np.ndarray:
+        """``points`` [m] of a move from the robot's cell, led in from where the robot
+        stands: moves run anchor to anchor, and a robot off its cell's anchor (held,
+        bumped, back after it was lost) may have a wall between it and the move's first
+        point; then the way to that point goes round it on the lattice.  A robot that
+        drove straight into the wall there bumped into it again and again (a robot
+        back from a cut link, turtlebot3_world: 1,028 contacts)."""
+        fl = self.world.floor
+        here = np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
+        anchor = self.world.grid.anchors[self.state.cell]
+        if np.hypot(*(here - anchor)) * fl.lattice.resolution_m <= OFF_ANCHOR_M:
+            return points  # where moves start: they are checked from the anchor
+        first = np.array(fl.lattice.world_to_pixel(points[0, 0], points[0, 1]), dtype=float)
+        if self._leg_ok(here, first, fl.blocked_padded):
+            return points
+        start = self._way_out(here, self.lattice)
+        target = np.zeros_like(fl.reachable)
+        goal = (int(first[0]), int(first[1]))
+        if start is None or not fl.reachable[goal]:
+            return points
+        target[goal] = True
+        pixels = pixel_path(self.lattice[1], start, target)
+        if pixels is None:
+            return points
+        lead = shortcut_polyline(fl.blocked_padded, np.array(pixels, dtype=float) + 0.5,
+                                 fl.clear_radius_px)
+        return np.concatenate([self.world.to_xy(lead), points])
+
+    def _leg_ok(self, here_px: np.ndarray, goal_px: np.ndarray,
+                blocked_padded: np.ndarray) -> bool:
+        """A straight move from where the robot stands to ``goal_px`` is clear at its true
+        radius, from LEAVE_PX along it (it may stand touching a wall it moves away from)."""
+        fl = self.world.floor
+        true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+        gap = float(np.hypot(*(goal_px - here_px)))
+        lead = here_px + (goal_px - here_px) * min(LEAVE_PX / max(gap, 1e-9), 1.0)
+        return bool(segment_is_clear(blocked_padded, lead[0], lead[1], goal_px[0], goal_px[1],
+                                     true_px))
 
     def _abandon_move(self) -> None:
         """The base gave the move up (e.g. a body in the way): avoid its cell a while."""

@@ -297,8 +297,10 @@ def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
     assert any("robot_2 rejoined" in line for line in policy.log)
     brain = AgentBrain(world, "robot_1", rank=0)
     brain.lost_peer("robot_2", *starts["robot_2"][:2])
+    assert not np.array_equal(brain.lattice[1], world.floor.reachable)  # routes go round it
     apply_ack(brain, ack)
-    assert "robot_2" not in brain.bodies
+    assert "robot_2" not in brain.bodies and "robot_2" not in brain.body_xy
+    assert np.array_equal(brain.lattice[1], world.floor.reachable)  # and no longer do
 
 
 def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_lost(small_world):
