@@ -254,6 +254,17 @@ class CoordinatorOnBus:
             return self.acks.pop(tick, None)
 
 
+def contact_summary(collisions) -> str:
+    """' (robot_1 with wall at t=12.3 s, ...)': who touched what, first time, count."""
+    if not collisions:
+        return ""
+    seen: dict[tuple[str, str], list[float]] = {}
+    for c in collisions:
+        seen.setdefault((c.robot, c.with_what), []).append(c.t)
+    return " (" + ", ".join(f"{r} with {w} x{len(ts)} from t={ts[0]:.1f} s"
+                            for (r, w), ts in seen.items()) + ")"
+
+
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
             reply_timeout_s: float = REPLY_TIMEOUT_S, tls: bus.Tls | None = None) -> int:
     """Simulate the fleet's robots on the bus until the coordinator ends the run;
@@ -324,10 +335,10 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         answers = events if ros2 is None else stepper.tick  # ROS 2: one command a tick
         log.info("run over at tick %d (%s): %.1f s wall, %.1fx real time; %d events, "
                  "%.2f ms waiting per answer; %d batches, %.2f ms waiting per ack; "
-                 "%d contacts", stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9),
+                 "%d contacts%s", stepper.tick, end, wall, stepper.sim.t / max(wall, 1e-9),
                  events, 1e3 * agents.waited_s / max(answers, 1), coordinator.batches,
                  1e3 * coordinator.waited_s / max(coordinator.batches, 1),
-                 len(stepper.sim.collisions))
+                 len(stepper.sim.collisions), contact_summary(stepper.sim.collisions))
         coordinator.send(stepper.take_batch(final=True))  # (4)
         token.undeclare()
         done.undeclare()
