@@ -30,7 +30,7 @@ from test_fleet_runtime import (
 from fleet import bus
 from fleet.run.up import part_commands, start_part, stop_all
 
-CUT_S = 15.0  # how long the link stays down [wall s]
+CUT_S = 10.0  # how long the link stays down [wall s]
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
@@ -65,7 +65,7 @@ def namespace_with_link():
 
 
 def test_a_partitioned_agent_is_lost_then_takes_part_again(tmp_path):
-    """robot_2's link is down for 15 s of a paced run (10x): its token lapses at the
+    """robot_2's link is down for 10 s of a paced run (20x): its token lapses at the
     coordinator, its work goes to the others and its body stays an obstacle; when the
     link is back its session reconnects across the veth pair, the coordinator splits the
     remaining work with it again, and it drives on; the run completes with no collision
@@ -73,7 +73,7 @@ def test_a_partitioned_agent_is_lost_then_takes_part_again(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     with namespace_with_link() as (ns, host_end, host_ip):
-        scenario = msgspec.structs.replace(scenario_for(out), speed=10.0)
+        scenario = msgspec.structs.replace(scenario_for(out), speed=20.0)
         path = out / "scenario.json"
         scenario.save(path)
         port = bus.free_port()

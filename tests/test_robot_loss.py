@@ -30,10 +30,10 @@ from test_fleet_runtime import (
 
 from fleet.run.up import launch, stop_all
 
-# Lockstep runs on the bundled map (1661 s of sim time with 3 robots: its completion
-# phase lasts seconds of wall time, long enough to be hit), paced ones on
-# turtlebot3_world (314 s: 16 s of wall time at 20x).
-MAPS = {None: (BUNDLED_MAP, 1600), 20.0: (SMALL_MAP, 300)}  # speed -> (map, batches)
+# turtlebot3_world with 3 robots takes 314 s of sim time: 8 s of wall time paced at 40x,
+# about 2 s in lockstep, too short a completion phase to be hit from outside; the
+# bundled map's (1661 s) lasts seconds.
+SMALL, BUNDLED = (SMALL_MAP, 300), (BUNDLED_MAP, 1600)  # (map, batches of a run)
 
 
 class Phase(StrEnum):
@@ -60,12 +60,12 @@ def wait_journal(path, lines: int, deadline_s: float) -> None:
         time.sleep(0.005)
 
 
-@pytest.mark.parametrize("speed", [None, 20.0], ids=["lockstep", "paced20x"])
+@pytest.mark.parametrize("speed", [None, 40.0], ids=["lockstep", "paced40x"])
 @pytest.mark.parametrize("phase", list(Phase))
 def test_a_robot_lost_in_any_phase_leaves_the_floor_to_the_others(tmp_path, phase, speed):
     rng = np.random.default_rng([list(Phase).index(phase), 0 if speed is None else 1])
     victim = f"robot_{int(rng.integers(1, 4))}"
-    map_path, batches = MAPS[speed]
+    map_path, batches = BUNDLED if speed is None and phase == Phase.COMPLETION else SMALL
     at = kill_moment(phase, rng, batches)
     out = tmp_path / "run"
     scenario = msgspec.structs.replace(scenario_for(out, map_path=map_path), speed=speed)
