@@ -209,7 +209,7 @@ def journal_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
 
-@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (20.0, 40)])
+@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (40.0, 40)])
 def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, kill_at):
     """SIGKILL the coordinator (the router) of `fleet up` after ``kill_at`` batches: the
     supervisor restarts it from its journal, everyone reconnects, the run completes, and
@@ -261,12 +261,12 @@ def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, ki
 
 
 def test_a_frozen_agent_is_lost_then_takes_part_again(tmp_path):
-    """SIGSTOP robot_2's agent for 10 s of a paced run (10x), then SIGCONT: its token lapses
+    """SIGSTOP robot_2's agent for 10 s of a paced run (20x), then SIGCONT: its token lapses
     and its work goes to the others; when it wakes it reconnects, the coordinator splits
     the remaining work with it again, and it starts afresh (the coverage fetched anew)
     and drives on; the run completes without a collision."""
     out = tmp_path / "run"
-    scenario = msgspec.structs.replace(scenario_for(out), speed=10.0)
+    scenario = msgspec.structs.replace(scenario_for(out), speed=20.0)
     procs, _ = launch(scenario, out)
     try:
         deadline = time.monotonic() + 120.0

@@ -60,8 +60,14 @@ def wait_journal(path, lines: int, deadline_s: float) -> None:
         time.sleep(0.005)
 
 
-@pytest.mark.parametrize("speed", [None, 40.0], ids=["lockstep", "paced40x"])
-@pytest.mark.parametrize("phase", list(Phase))
+# Each phase once, each mode twice (all eight pairs pass too, but cost two more minutes
+# of the suite).
+CASES = [(Phase.START, None), (Phase.EARLY, 40.0), (Phase.MID, None),
+         (Phase.COMPLETION, 40.0)]
+
+
+@pytest.mark.parametrize(("phase", "speed"), CASES,
+                         ids=[f"{p}-{'lockstep' if s is None else 'paced40x'}" for p, s in CASES])
 def test_a_robot_lost_in_any_phase_leaves_the_floor_to_the_others(tmp_path, phase, speed):
     rng = np.random.default_rng([list(Phase).index(phase), 0 if speed is None else 1])
     victim = f"robot_{int(rng.integers(1, 4))}"

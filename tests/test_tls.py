@@ -85,7 +85,7 @@ def test_the_access_list_gives_each_robot_only_its_own_keys():
 
 def client_config(endpoint: str, tls: bus.Tls | None):
     conf = bus.session_config("client", connect=[endpoint], tls=tls)
-    conf.insert_json5("connect/timeout_ms", "3000")
+    conf.insert_json5("connect/timeout_ms", "1000")
     return conf
 
 
