@@ -185,26 +185,6 @@ def wait_for_line(path: Path, text: str, deadline_s: float) -> float | None:
     return None
 
 
-def test_killed_agent_hands_its_cells_to_the_others(tmp_path):
-    out = tmp_path / "run"
-    scenario = scenario_for(out)
-    procs, endpoint = launch(scenario, out)
-    try:
-        assert wait_progress(endpoint, scenario.fleet, 30.0, 180.0)
-        os.killpg(procs["robot_2"].pid, signal.SIGKILL)
-        noticed = wait_for_line(out / "coordinator.log", "robot_2 lost", 3.0)
-        assert noticed is not None, "the coordinator did not notice the lost agent in 3 s"
-        procs["coordinator"].wait(timeout=300)
-        assert procs["coordinator"].returncode == 0
-        result = check_record(out)
-        assert result["record"]["completed"] is True
-        assert result["record"]["params"]["lost"] == ["robot_2"]
-        assert result["coverage"] >= 95.0
-    finally:
-        stop_all(procs)
-    assert no_process_left(str(out / "scenario.json"))
-
-
 def journal_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
@@ -283,21 +263,28 @@ def test_a_frozen_agent_is_lost_then_takes_part_again(tmp_path):
         assert back is not None, "robot_2 did not take part again"
         procs["coordinator"].wait(timeout=300)
         assert procs["coordinator"].returncode == 0
-        assert "counted as lost and back" in (out / "robot_2.log").read_text()
-        result = check_record(out)
-        record = result["record"]
-        assert record["completed"] is True and record["params"]["lost"] == []
-        assert result["coverage"] >= 95.0
-        rejoined_t = float(re.search(r"t=([0-9.]+) robot_2 rejoined",
-                                     (out / "coordinator.log").read_text()).group(1))
-        trajectory = read_csv(out / "trajectories.csv")["robot_2"]
-        after = trajectory[trajectory[:, 0] > rejoined_t]
-        assert np.hypot(*np.diff(after[:, 1:3], axis=0).T).sum() > 1.0  # it drives again
+        check_rejoined_and_drove(out, "robot_2")
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(procs["robot_2"].pid, signal.SIGCONT)
         stop_all(procs)
     assert no_process_left(str(out / "scenario.json"))
+
+
+def check_rejoined_and_drove(out: Path, robot: str) -> None:
+    """The run of a robot that was lost and came back: complete, nobody lost in the end,
+    >= 95 % (no wall overlap, centres never closer than two radii), and the robot drove
+    more than 1 m after it rejoined."""
+    assert "counted as lost and back" in (out / f"{robot}.log").read_text()
+    result = check_record(out)
+    record = result["record"]
+    assert record["completed"] is True and record["params"]["lost"] == []
+    assert result["coverage"] >= 95.0
+    rejoined_t = float(re.search(rf"t=([0-9.]+) {robot} rejoined",
+                                 (out / "coordinator.log").read_text()).group(1))
+    trajectory = read_csv(out / "trajectories.csv")[robot]
+    after = trajectory[trajectory[:, 0] > rejoined_t]
+    assert np.hypot(*np.diff(after[:, 1:3], axis=0).T).sum() > 1.0  # it drives again
 
 
 def read_journal_bytes(data: bytes, tmp_path: Path):
@@ -336,12 +323,14 @@ GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 2, "type": "route", "robot
                        "route_id": 1, "waypoints": [[1e12, 0.0]]}).encode()]
 
 
-def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None) -> dict:
-    """Launch a fleet, call ``during(endpoint)`` once it is under way, wait for the end."""
+def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None,
+               at_pct: float = 5.0) -> dict:
+    """Launch a fleet, call ``during(endpoint)`` once it is under way (``at_pct`` covered),
+    wait for the end."""
     procs, endpoint = launch(scenario, out, view_args)
     try:
         if during is not None:
-            assert wait_progress(endpoint, scenario.fleet, 5.0, 180.0)
+            assert wait_progress(endpoint, scenario.fleet, at_pct, 180.0)
             during(endpoint)
         procs["coordinator"].wait(timeout=300)
         assert procs["coordinator"].returncode == 0
@@ -376,6 +365,18 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     viewer: list[subprocess.Popen] = []
 
     def join_and_publish_garbage(endpoint: str) -> None:
+        block = zenoh.CongestionControl.BLOCK  # every message arrives
+
+        def publish_fuzz() -> None:
+            with client(endpoint) as session:
+                for key, payload in fuzz:
+                    session.put(key, payload, congestion_control=block)
+
+        # The fuzz from as early as the run is under way, while the viewer joins: all of
+        # it must be in before the run ends (a faster fleet once ended before the last
+        # of it came, under load).
+        fuzzer = threading.Thread(target=publish_fuzz)
+        fuzzer.start()
         with (out / "viewer.log").open("w") as log:
             viewer.append(subprocess.Popen(
                 [sys.executable, "-m", "fleet.cli", "view", "--scenario",
@@ -383,7 +384,6 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         assert wait_for_line(out / "viewer.log", "viewer recording", 120.0) is not None
         with client(endpoint) as session:
-            block = zenoh.CongestionControl.BLOCK  # every message arrives
             for key in keys:
                 for payload in GARBAGE:
                     session.put(key, payload, congestion_control=block)
@@ -392,11 +392,10 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
                                    x=-50.0, y=-50.0, covered=list(range(n_cells)))
             session.put(bus.robot_key(f, "robot_1", "intent"), forged.encode(),
                         congestion_control=block)
-            for key, payload in fuzz:
-                session.put(key, payload, congestion_control=block)
+        fuzzer.join()
 
     try:
-        procs = run_to_end(scenario, out, during=join_and_publish_garbage)
+        procs = run_to_end(scenario, out, during=join_and_publish_garbage, at_pct=0.5)
         assert viewer[0].wait(timeout=60) == 0
     finally:
         stop_all(dict(enumerate(viewer)))

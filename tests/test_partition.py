@@ -10,17 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import subprocess
 import time
 from pathlib import Path
 
 import msgspec
-import numpy as np
 import pytest
-from checkers import read_csv
 from test_fleet_runtime import (
-    check_record,
+    check_rejoined_and_drove,
     journal_lines,
     no_process_left,
     scenario_for,
@@ -105,14 +102,5 @@ def test_a_partitioned_agent_is_lost_then_takes_part_again(tmp_path):
         finally:
             ip("link", "set", host_end, "up")
             stop_all(procs)
-    assert "counted as lost and back" in (out / "robot_2.log").read_text()
-    result = check_record(out)  # no wall overlap, centres never closer than two radii
-    record = result["record"]
-    assert record["completed"] is True and record["params"]["lost"] == []
-    assert result["coverage"] >= 95.0
-    rejoined_t = float(re.search(r"t=([0-9.]+) robot_2 rejoined",
-                                 (out / "coordinator.log").read_text()).group(1))
-    trajectory = read_csv(out / "trajectories.csv")["robot_2"]
-    after = trajectory[trajectory[:, 0] > rejoined_t]
-    assert np.hypot(*np.diff(after[:, 1:3], axis=0).T).sum() > 1.0  # it drives again
+    check_rejoined_and_drove(out, "robot_2")
     assert no_process_left(str(Path(out) / "scenario.json"))

@@ -60,10 +60,10 @@ def wait_journal(path, lines: int, deadline_s: float) -> None:
         time.sleep(0.005)
 
 
-# Each phase once, each mode twice (all eight pairs pass too, but cost two more minutes
-# of the suite).
-CASES = [(Phase.START, None), (Phase.EARLY, 40.0), (Phase.MID, None),
-         (Phase.COMPLETION, 40.0)]
+# Start-up and mid-sweep in lockstep, the completion tour paced (all eight phase x mode
+# pairs pass too, but cost two more minutes of the suite; the early phase is the
+# in-process kill test's, test_fleet_loop.py).
+CASES = [(Phase.START, None), (Phase.MID, None), (Phase.COMPLETION, 40.0)]
 
 
 @pytest.mark.parametrize(("phase", "speed"), CASES,
