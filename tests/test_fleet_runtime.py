@@ -189,7 +189,7 @@ def journal_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
 
-@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (40.0, 40)])
+@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (20.0, 40)])
 def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, kill_at):
     """SIGKILL the coordinator (the router) of `fleet up` after ``kill_at`` batches: the
     supervisor restarts it from its journal, everyone reconnects, the run completes, and
