@@ -39,11 +39,17 @@ class DrivenPlan:
 
 
 def drive_plan(occ: OccupancyMap, points_xy: np.ndarray, radius_m: float,
-               robot: SimRobot | None = None) -> DrivenPlan:
-    """Drive ``points_xy`` (N, 2) [m] from its first point, facing its first segment."""
+               robot: SimRobot | None = None, flow: np.ndarray | None = None) -> DrivenPlan:
+    """Drive ``points_xy`` (N, 2) [m] from its first point, facing its first segment;
+    ``flow`` (a bool per point) marks the turns to drive through."""
     pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
     keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
     pts = pts[keep]
+    marks = np.zeros(len(pts), bool) if flow is None else np.asarray(flow, bool)[keep]
+
+    def flows(first: int) -> tuple[int, ...]:
+        return tuple(int(k) for k in np.nonzero(marks[first:])[0])
+
     if len(pts) < 2:
         return DrivenPlan(np.array([[0.0, pts[0, 0], pts[0, 1], 0.0]]), 0, 0)
     spec = robot or SimRobot(radius_m)
@@ -52,7 +58,7 @@ def drive_plan(occ: OccupancyMap, points_xy: np.ndarray, radius_m: float,
     st = sim.reset(0, {"robot": (pts[0, 0], pts[0, 1], math.atan2(d[1], d[0]))})["robot"]
     base = RobotBase(BaseParams(radius_m=spec.radius_m))
     first = 1  # the absolute index of the current route's first waypoint
-    base.follow(1, pts[first:], 0)
+    base.follow(1, pts[first:], 0, flow=flows(first))
     rows = [(st.t, st.x, st.y, st.theta)]
     incidents, last_incident = 0, -1
     for tick in range(MAX_TICKS):
@@ -67,7 +73,7 @@ def drive_plan(occ: OccupancyMap, points_xy: np.ndarray, radius_m: float,
             last_incident = heading_to
             if first >= len(pts):
                 break
-            base.follow(1, pts[first:], tick)
+            base.follow(1, pts[first:], tick, flow=flows(first))
             command, _ = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
                                       st.collisions, None)
         st = sim.step({"robot": command})["robot"]

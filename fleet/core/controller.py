@@ -17,6 +17,11 @@ heading):
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
 waypoint and stops on it before it turns.
+
+Waypoints a route marks as driven through (``flow``, checked by whoever made the route:
+``fleet.core.cornering``) are the exception: the robot passes them at their corner
+speed, turning with the in-place turn's rate profile from the corner's window on, and
+stays within the corner's bounded cut.
 """
 
 from __future__ import annotations
@@ -26,7 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fleet.core.cornering import FLOW_MAX_RAD, corner_speed, corner_window_m
 from fleet.core.kinematics import DriveLimits, wrap_angle
+
+FLOW_ABORT_RAD = FLOW_MAX_RAD + 0.2  # a bearing error this large ends a drive-through
 
 
 @dataclass(frozen=True)
@@ -52,22 +60,43 @@ class ControllerParams:
 
 @dataclass
 class WaypointFollower:
-    """Follows ``waypoints`` (N, 2) [m]; ``index`` is the waypoint being approached."""
+    """Follows ``waypoints`` (N, 2) [m]; ``index`` is the waypoint being approached.
+    ``flow``: indices of waypoints that may be driven through (see the module)."""
 
     waypoints: np.ndarray
     params: ControllerParams = field(default_factory=ControllerParams)
     index: int = 0
     turning: bool = True
+    flow: tuple[int, ...] = ()
+    flowing: float = 0.0  # the corner speed [m/s] of the turn being driven through; 0: none
 
     def __post_init__(self) -> None:
         self.waypoints = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
         self._xy = [(float(a), float(b)) for a, b in self.waypoints]  # fast per-tick reads
+        self._corner: dict[int, tuple[float, float]] = {}  # index -> (speed, turn)
+        self._mark(self.flow)
 
-    def extend(self, points: np.ndarray) -> None:
-        """Append waypoints (N, 2) [m] to the chain."""
+    def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
+        """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
+        base = len(self._xy)
         self.waypoints = np.vstack([self.waypoints, points])
         self._xy += [(float(a), float(b)) for a, b in points]
+        self._mark(tuple(base + k for k in flow))
+
+    def _mark(self, flow: tuple[int, ...]) -> None:
+        """Corner speeds of the waypoints to drive through (inner ones only: the first
+        one's incoming leg starts wherever the robot stands)."""
+        pts = self._xy
+        for k in flow:
+            if not 1 <= k < len(pts) - 1:
+                continue
+            (ax, ay), (bx, by), (cx, cy) = pts[k - 1], pts[k], pts[k + 1]
+            turn = abs(wrap_angle(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax)))
+            speed = corner_speed(turn, math.hypot(bx - ax, by - ay),
+                                 math.hypot(cx - bx, cy - by), self.params.limits)
+            if speed > 0.0 and turn > self.params.straight_rad:
+                self._corner[k] = (speed, turn)
 
     @property
     def done(self) -> bool:
@@ -78,21 +107,40 @@ class WaypointFollower:
         """The waypoint being approached [m]."""
         return self._xy[self.index]
 
-    def _run_end(self, x: float, y: float) -> float:
-        """Distance [m] along the straight run that starts at the current waypoint."""
+    def _speed_limit(self, x: float, y: float, v: float) -> float:
+        """The largest speed [m/s] from which the robot can still brake to a stop at the
+        next vertex that turns, and to each corner speed before it (at the corner's
+        window), one control period of travel held back for the command's delay."""
+        p = self.params
+        lim = p.limits
         pts = self._xy
         tx, ty = pts[self.index]
         s = math.hypot(tx - x, ty - y)
         heading = math.atan2(ty - y, tx - x)
-        for k in range(self.index + 1, len(pts)):
-            dx, dy = pts[k][0] - pts[k - 1][0], pts[k][1] - pts[k - 1][1]
+        reach = lim.max_speed_mps ** 2 / (2 * lim.max_accel_mps2) + lim.max_speed_mps * p.dt_s
+        hold = abs(v) * p.dt_s
+        limit = lim.max_speed_mps
+        for k in range(self.index, len(pts)):
+            if k + 1 >= len(pts):
+                break  # the route's end: a stop
+            dx, dy = pts[k + 1][0] - pts[k][0], pts[k + 1][1] - pts[k][1]
             length = math.hypot(dx, dy)
             if length < 1e-9:
                 continue
-            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > self.params.straight_rad:
-                break
+            # Against the run's heading (not segment by segment): small turns do not
+            # add up to a drift the robot would drive through.
+            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > p.straight_rad:
+                corner = self._corner.get(k)
+                if corner is None:
+                    break  # a stop
+                speed, angle = corner
+                gap = max(s - corner_window_m(angle, speed, lim) - hold, 0.0)
+                limit = min(limit, math.sqrt(speed * speed + 2 * lim.max_accel_mps2 * gap))
+                heading = math.atan2(dy, dx)
             s += length
-        return s
+            if s > reach:
+                return limit
+        return min(limit, math.sqrt(2 * lim.max_accel_mps2 * max(s - hold, 0.0)))
 
     def command(self, x: float, y: float, theta: float, v: float = 0.0,
                 omega: float = 0.0) -> tuple[float, float]:
@@ -102,8 +150,16 @@ class WaypointFollower:
         while not self.done:
             tx, ty = self._xy[self.index]
             d = math.hypot(tx - x, ty - y)
+            corner = self._corner.get(self.index)
+            if corner is not None and not self.turning and d <= max(
+                    p.position_tolerance_m,
+                    corner_window_m(corner[1], min(abs(v), corner[0]), lim)):
+                self.index += 1  # driven through: turn on the way, at the corner speed
+                self.flowing = corner[0]
+                continue
             if d <= p.position_tolerance_m:
                 self.index += 1
+                self.flowing = 0.0
                 self.turning = self.done or self._needs_turn(x, y, theta)
                 continue
             break
@@ -112,18 +168,28 @@ class WaypointFollower:
         tx, ty = self._xy[self.index]
         d = math.hypot(tx - x, ty - y)
         error = wrap_angle(math.atan2(ty - y, tx - x) - theta)
+        if self.flowing > 0.0:
+            if abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
+                self.flowing = 0.0  # the turn is done: on along the segment
+            elif abs(error) > FLOW_ABORT_RAD:
+                self.flowing, self.turning = 0.0, True  # thrown off (held, pushed): stop
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
             self.turning = False
-        elif not self.turning and abs(error) > 3 * p.heading_tolerance_rad:
+        elif not self.turning and self.flowing == 0.0 and \
+                abs(error) > 3 * p.heading_tolerance_rad:
             self.turning = True
+        rate = min(lim.max_turn_rate_rps,
+                   math.sqrt(2 * lim.max_angular_accel_rps2 * max(abs(error) - 0.5 *
+                                                                   abs(omega) * p.dt_s, 0.0)))
         if self.turning:
-            rate = min(lim.max_turn_rate_rps,
-                       math.sqrt(2 * lim.max_angular_accel_rps2 * max(abs(error) - 0.5 *
-                                                                       abs(omega) * p.dt_s,
-                                                                       0.0)))
             return 0.0, math.copysign(rate, error)
-        s = max(self._run_end(x, y) - abs(v) * p.dt_s, 0.0)
-        speed = min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 * s))
+        speed = self._speed_limit(x, y, v)
+        if self.flowing > 0.0:
+            # The corner speed holds while the turn is under way; its last few
+            # hundredths of a radian leave the path by a fraction of a millimetre.
+            if abs(error) > 3 * p.heading_tolerance_rad:
+                speed = min(speed, self.flowing)
+            return speed, math.copysign(rate, error)
         turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, p.heading_gain * error))
         return speed, turn
 

@@ -92,18 +92,20 @@ class RobotBase:
     readings_tick: int = -1
 
     def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
-               append: bool = False, lookahead_m: float = 0.0) -> None:
+               append: bool = False, lookahead_m: float = 0.0,
+               flow: tuple[int, ...] = ()) -> None:
         """Take a route (N, 2) [m]; with no waypoints, stand still and ask again after
         ``wake_ticks`` (0: only when something happens).  ``append`` extends the route
         being followed instead of replacing it.  ``lookahead_m`` > 0: report NEAR_END
-        once the robot is that close to the (new) last waypoint [m]."""
+        once the robot is that close to the (new) last waypoint [m].  ``flow``: indices
+        of waypoints the route's maker checked for driving through (see the controller)."""
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         if append:
             # Go on (with more waypoints, if any).  With no route left the base has
             # reported why, or will: the agent hears of it then.
             if self.follower is not None and not self.follower.done and len(points):
                 self.route_id = route_id
-                self.follower.extend(points)
+                self.follower.extend(points, flow)
                 self.lookahead_m = lookahead_m
             return
         self.route_id = route_id
@@ -112,7 +114,7 @@ class RobotBase:
         self.last_distance = math.inf
         self.last_index = 0
         if len(points):
-            self.follower = WaypointFollower(points, self.params.controller)
+            self.follower = WaypointFollower(points, self.params.controller, flow=tuple(flow))
             self.wake_tick = None
         else:
             self.follower = None

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fleet.core.cornering import corner_speed, corner_window_m
 from fleet.core.kinematics import DriveLimits
 
 STRAIGHT_RAD = 0.02  # the controller drives through vertices turning less than this
@@ -44,84 +45,110 @@ def _progress(t: np.ndarray, duration: np.ndarray, peak: np.ndarray, accel: floa
     return np.where(distance > 0, np.clip(done / np.maximum(distance, 1e-12), 0.0, 1.0), 1.0)
 
 
-def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
-                     dt_s: float = 0.1, straight_rad: float = STRAIGHT_RAD) -> np.ndarray:
-    """(K, 4) array of rows (t [s], x [m], y [m], theta [rad]) along the path."""
-    lim = limits or DriveLimits()
-    pts = np.asarray(points_xy, dtype=np.float64)
+def _speed_caps(pts: np.ndarray, flow: np.ndarray, lim: DriveLimits, straight_rad: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, speed cap [m/s], stop) per vertex: a turn stops (cap 0, a turn in place)
+    unless ``flow`` marks it and it has a corner speed; the robot keeps to that speed
+    over the corner's window, D either side of the vertex, which is added as two
+    vertices on the segments."""
     steps = np.diff(pts, axis=0)
-    keep = np.r_[True, np.hypot(*steps.T) > 1e-12]
+    length = np.hypot(*steps.T)
+    heading = np.arctan2(steps[:, 1], steps[:, 0])
+    turn = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(heading)))), 0.0]
+    n = len(pts)
+    out, caps, stops = [pts[0]], [0.0], [False]
+    for k in range(1, n):
+        speed, window = lim.max_speed_mps, 0.0
+        is_stop = k == n - 1
+        if k < n - 1 and turn[k] > straight_rad:
+            speed = corner_speed(float(turn[k]), length[k - 1], length[k], lim) if flow[k] \
+                else 0.0
+            is_stop = speed <= 0.0
+            window = 0.0 if is_stop else corner_window_m(float(turn[k]), speed, lim)
+        if window > 0.0:
+            out.append(pts[k] - steps[k - 1] * (window / length[k - 1]))
+            caps.append(speed)
+            stops.append(False)
+        out.append(pts[k])
+        caps.append(0.0 if k == n - 1 else speed)
+        stops.append(is_stop)
+        if window > 0.0:
+            out.append(pts[k] + steps[k] * (window / length[k]))
+            caps.append(speed)
+            stops.append(False)
+    out, caps, stops = np.array(out), np.array(caps), np.array(stops)
+    # Windows of two corners that meet half-way: one vertex, the slower cap.
+    same = np.r_[False, np.hypot(*np.diff(out, axis=0).T) <= 1e-12]
+    for k in np.nonzero(same)[0]:
+        caps[k - 1] = min(caps[k - 1], caps[k])
+        stops[k - 1] |= stops[k]
+    return out[~same], caps[~same], stops[~same]
+
+
+def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
+                     dt_s: float = 0.1, straight_rad: float = STRAIGHT_RAD,
+                     flow: np.ndarray | None = None) -> np.ndarray:
+    """(K, 4) array of rows (t [s], x [m], y [m], theta [rad]) along the path.
+
+    ``flow`` (one bool per vertex, see ``fleet.core.cornering``) marks the turns the
+    robot drives through at their corner speed instead of stopping; the speed profile
+    then accelerates and brakes at the limits between the vertices' speed caps (a
+    forward and a backward pass), and such a turn takes no time of its own beyond the
+    corner speed held over its window.
+    """
+    lim = limits or DriveLimits()
+    a = lim.max_accel_mps2
+    pts = np.asarray(points_xy, dtype=np.float64)
+    keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-12]
+    flow = np.zeros(len(pts), dtype=bool) if flow is None else np.asarray(flow, bool)[keep]
     pts = pts[keep]
     if len(pts) < 2:
         return np.array([[0.0, pts[0, 0], pts[0, 1], 0.0]])
+    pts, cap, stop = _speed_caps(pts, flow, lim, straight_rad)
     steps = np.diff(pts, axis=0)
     length = np.hypot(*steps.T)
     heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
-    turn = np.abs(np.diff(heading, prepend=heading[0]))
-    # Straight runs: a new run starts at every segment that turns.
-    starts_run = turn > straight_rad
-    starts_run[0] = True
-    run = np.cumsum(starts_run) - 1
-    run_length = np.bincount(run, weights=length)
-    run_turn = turn[starts_run]
-    run_turn[0] = 0.0
-    turn_t, turn_peak = _profile(run_turn, lim.max_turn_rate_rps, lim.max_angular_accel_rps2)
-    drive_t, drive_peak = _profile(run_length, lim.max_speed_mps, lim.max_accel_mps2)
-    durations = np.column_stack([turn_t, drive_t]).ravel()  # [turn_k, drive_k] per run
+    n = len(length)
+    turn = np.r_[0.0, np.abs(np.diff(heading)), 0.0]  # per vertex
+    v = cap.copy()  # vertex speeds: forward, then backward pass
+    for k in range(n):
+        v[k + 1] = min(v[k + 1], np.sqrt(v[k] ** 2 + 2 * a * length[k]))
+    for k in range(n - 1, -1, -1):
+        v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + 2 * a * length[k]))
+    v0, v1 = v[:-1], v[1:]
+    peak = np.minimum(lim.max_speed_mps, np.sqrt((2 * a * length + v0 ** 2 + v1 ** 2) / 2))
+    peak = np.maximum(peak, np.maximum(v0, v1))
+    t_up, t_down = (peak - v0) / a, (peak - v1) / a
+    d_up, d_down = (peak ** 2 - v0 ** 2) / (2 * a), (peak ** 2 - v1 ** 2) / (2 * a)
+    d_cruise = np.maximum(length - d_up - d_down, 0.0)
+    t_cruise = d_cruise / np.maximum(peak, 1e-12)
+    drive_t = t_up + t_cruise + t_down
+    turn_in_place = np.where(stop[:-1], turn[:-1], 0.0)  # before each segment
+    turn_t, turn_peak = _profile(turn_in_place, lim.max_turn_rate_rps,
+                                 lim.max_angular_accel_rps2)
+    durations = np.column_stack([turn_t, drive_t]).ravel()  # [turn_k, drive_k]
     ends = np.cumsum(durations)
     begins = ends - durations
     total = float(ends[-1])
-    # Each segment's share of its run: where the run's progress reaches the segment.
-    before = np.cumsum(length) - length  # path length before each segment
-    run_begin = np.cumsum(run_length) - run_length
-    seg_from = before - run_begin[run]  # along its run [m]
-    vertex_s = np.r_[before, before[-1] + length[-1]]
-    # Times of the vertices: a vertex inside a run is passed when the run's progress
-    # reaches it.
-    t = np.arange(0.0, total, dt_s)
-    t = np.union1d(t, np.r_[begins, total])
+    t = np.union1d(np.arange(0.0, total, dt_s), np.r_[begins, total])
     phase = np.clip(np.searchsorted(ends, t, side="left"), 0, len(durations) - 1)
     k = phase // 2
     driving = phase % 2 == 1
-    along = np.where(driving, _progress(t - begins[phase], durations[phase], drive_peak[k],
-                                        lim.max_accel_mps2, run_length[k]), 0.0)
-    s = run_begin[k] + along * run_length[k]  # path length done [m]
-    # Inner vertices of runs as samples too (the sampled polyline is the path).
-    inner = np.nonzero(~starts_run)[0]
-    if len(inner):
-        kk = run[inner]
-        share = seg_from[inner] / np.maximum(run_length[kk], 1e-12)
-        t_inner = begins[2 * kk + 1] + _time_at(share, drive_t[kk], drive_peak[kk],
-                                                lim.max_accel_mps2, run_length[kk])
-        order = np.argsort(np.r_[t, t_inner], kind="stable")
-        t = np.r_[t, t_inner][order]
-        s = np.r_[s, run_begin[kk] + seg_from[inner]][order]
-        k = np.r_[k, kk][order]
-        driving = np.r_[driving, np.ones(len(inner), dtype=bool)][order]
-        phase = np.r_[phase, 2 * kk + 1][order]
-    seg = np.clip(np.searchsorted(vertex_s, s, side="right") - 1, 0, len(length) - 1)
-    frac = np.clip((s - vertex_s[seg]) / np.maximum(length[seg], 1e-12), 0.0, 1.0)
-    xy = pts[seg] + frac[:, None] * steps[seg]
-    # Heading: along the segment while driving; turning from the last run's heading.
-    first_seg = np.nonzero(starts_run)[0]
-    run_heading = heading[first_seg]
-    prev_heading = np.r_[run_heading[0], heading[first_seg[1:] - 1]]
+    tau = np.clip(t - begins[2 * k + 1], 0.0, drive_t[k])
+    tau_c = tau - t_up[k]
+    tau_d = tau_c - t_cruise[k]
+    along = np.where(tau < t_up[k], v0[k] * tau + 0.5 * a * tau * tau,
+                     np.where(tau_c < t_cruise[k], d_up[k] + peak[k] * tau_c,
+                              d_up[k] + d_cruise[k] + peak[k] * tau_d - 0.5 * a * tau_d ** 2))
+    frac = np.where(driving, np.clip(along / np.maximum(length[k], 1e-12), 0.0, 1.0), 0.0)
+    xy = pts[k] + frac[:, None] * steps[k]
+    # Heading: along the segment while driving; turning from the last segment's heading.
+    prev_heading = np.r_[heading[0], heading[:-1]]
     turned = _progress(t - begins[2 * k], turn_t[k], turn_peak[k],
-                       lim.max_angular_accel_rps2, run_turn[k])
-    theta = np.where(driving, heading[seg],
-                     prev_heading[k] + (run_heading[k] - prev_heading[k]) * turned)
+                       lim.max_angular_accel_rps2, turn_in_place[k])
+    theta = np.where(driving, heading[k],
+                     prev_heading[k] + (heading[k] - prev_heading[k]) * turned)
     theta = np.angle(np.exp(1j * theta))
     return np.column_stack([t, xy, theta])
 
 
-def _time_at(share: np.ndarray, duration: np.ndarray, peak: np.ndarray, accel: float,
-             distance: np.ndarray) -> np.ndarray:
-    """Time [s] into a trapezoid move at which ``share`` of it is done (inverse of
-    ``_progress``)."""
-    d = share * distance
-    ramp = peak / accel
-    ramp_d = 0.5 * accel * ramp * ramp
-    up = np.sqrt(2.0 * d / accel)
-    cruise = ramp + (d - ramp_d) / np.maximum(peak, 1e-12)
-    down = duration - np.sqrt(np.maximum(2.0 * (distance - d) / accel, 0.0))
-    return np.where(d < ramp_d, up, np.where(d <= distance - ramp_d, cruise, down))
