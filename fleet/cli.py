@@ -77,6 +77,8 @@ def plan(
         "--out", help="Run record directory; default runs/plan-<time>.")] = None,
     completion: Annotated[bool, typer.Option(
         help="Add detours to floor the cell plan misses.")] = True,
+    edge: Annotated[bool, typer.Option(
+        help="Sweep the band along walls and obstacles with an edge pass.")] = True,
     force: Annotated[bool, typer.Option(
         help="Replace the run record already in --out.")] = False,
 ) -> None:
@@ -89,7 +91,7 @@ def plan(
     guarded(lambda: prepare_run_dir(out_dir, force))
     with err.status(f"planning {map_path.name} ..."):
         result = guarded(lambda: plan_map(map_path, robot, start_value, rule, params,
-                                          completion))
+                                          completion, edge))
     record = guarded(lambda: write_plan_record(out_dir, map_path, result, params))
     table = Table(title=escape(f"{map_path.name}: {rule} from {start}"))
     table.add_column("metric")

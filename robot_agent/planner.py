@@ -405,15 +405,17 @@ def escape_path(grid: CoverageGrid, csr: tuple[np.ndarray, np.ndarray, np.ndarra
 def plan_coverage(grid: CoverageGrid, start_cell: int, rule: Rule = Rule.ZIGZAG,
                   params: BinnParams | None = None, peer_cells: Iterable[int] = (),
                   lane_axis: Direction | None = None,
-                  weights: ZigzagWeights | None = None) -> CoveragePlan:
-    """Plan until every reachable cell is covered (or only peer-blocked cells remain)."""
+                  weights: ZigzagWeights | None = None,
+                  covered: np.ndarray | None = None) -> CoveragePlan:
+    """Plan until every reachable cell is covered (or only peer-blocked cells remain);
+    ``covered`` marks cells that need no visit (swept otherwise)."""
     weights = ZigzagWeights() if weights is None else weights
     if rule not in RULES:
         raise ValueError(f"unknown rule {rule!r}; choose one of {', '.join(RULES)}")
     params = BinnParams() if params is None else params
     t0 = time.perf_counter()
     peers = list(peer_cells)
-    state = new_state(grid, start_cell, params, lane_axis=lane_axis)
+    state = new_state(grid, start_cell, params, covered, lane_axis=lane_axis)
     inputs = lattice_inputs(grid, state.covered, peers, params)
     memory = _memory(state)
     cells, span_from, span_to = _plan_loop(

@@ -47,6 +47,7 @@ def test_plan_writes_a_complete_run_record(house_run):
         assert metrics[key] > 0.0, key
     assert metrics["lower_bound_s"] == pytest.approx(metrics["floor_m2"] / (0.3 * 0.3))
     assert metrics["fine_coverage_pct"] < metrics["coverage_pct"]  # pixel centres flatter
+    assert metrics["fine_coverage_pct"] >= 99.0  # the edge pass sweeps the wall band
     assert "makespan / T*" in proc.stdout
 
 
@@ -64,7 +65,9 @@ def test_run_record_claims_hold_when_recomputed_from_csv(house_run, strict):
     assert check["path_length_m"] == pytest.approx(metrics["path_length_m"], rel=1e-3)
     assert check["max_dt_s"] <= 0.1 + 1e-6
     assert traj[-1, 0] == pytest.approx(metrics["makespan_s"], abs=1e-3)
-    assert metrics["redundancy"] <= 0.30
+    # The wall band is swept by the edge pass, and lanes beside it overlap it (0.13
+    # without the pass, at 97.1 % of the floor on the 1 cm grid against 99.6 %).
+    assert metrics["redundancy"] <= 0.45
 
 
 def test_bench_plan_prints_one_row_per_run(tmp_path):

@@ -1,4 +1,4 @@
-"""Every shared map, both starts, every rule: complete, collision-free, >= 95 % floor.
+"""Every shared map, both starts, every rule: complete, collision-free, >= 99 % floor.
 
 The slowest module of the suite (about a minute): each plan is checked against an
 independent recomputation from its trajectory rows, rounded as trajectories.csv
@@ -31,15 +31,20 @@ def test_shared_map_is_covered(name):
     for start in ("corner", "center"):
         fl = prepare_floor(occ, robot, start)
         for rule in RULES:
-            result = plan_on_floor(fl, rule)
+            # The other rules are checked for their cells only: the edge pass and the
+            # completion after the cells are the same steps for every rule.
+            full = rule == "zigzag"
+            result = plan_on_floor(fl, rule, completion=full, edge=full)
             m = result.metrics
             assert result.plan.cell_plan.covered.all(), (name, start, rule)
             assert m["cell_coverage_pct"] == 100.0
-            if rule != "zigzag":
+            if not full:
                 continue
             check = recompute(occ, as_written(result.trajectory), 0.15, 0.3)
             assert check["collisions"] == 0, (name, start)
-            assert m["coverage_pct"] >= 95.0, (name, start, m["coverage_pct"])
-            assert check["coverage_pct"] >= 95.0, (name, start, check["coverage_pct"])
+            assert m["coverage_pct"] >= 99.0, (name, start, m["coverage_pct"])
+            assert check["coverage_pct"] >= 99.0, (name, start, check["coverage_pct"])
             assert abs(check["coverage_pct"] - m["coverage_pct"]) <= 1.0, (name, start)
-            assert m["redundancy"] <= 0.30, (name, start, m["redundancy"])
+            # The edge pass sweeps the whole boundary, lanes beside it overlap it: the
+            # cluttered maps' long boundaries repeat most (turtlebot3_world 0.70).
+            assert m["redundancy"] <= 0.80, (name, start, m["redundancy"])

@@ -1,12 +1,15 @@
 """Offline single-robot coverage planning, as one recipe:
 
-(1) lay the coverage grid  (2) plan the cell sequence with the BINN planner
-(3) turn it into a collision-free path (string-pulled escapes, a start leg)
-(4) complete the missed floor with detours  (5) time the trajectory with the drive
-limits, as the robot base drives it (``fleet.core.trajectory``)  (6) measure.
+(1) lay the coverage grid, the cells the edge pass sweeps marked done  (2) plan the cell
+sequence with the BINN planner  (3) turn it into a collision-free path (string-pulled
+escapes, a start leg, U-turns pushed out to the free space's boundary)  (4) the edge
+pass: the boundary rings the lanes left floor beside (``fleet.core.edge_pass``)
+(5) complete the floor still missed with detours  (6) time the trajectory with the
+drive limits, as the robot base drives it (``fleet.core.trajectory``)  (7) measure.
 
-For the default ``zigzag`` rule, steps (1)-(4) are tried for both sweep axes and two
-lattice offsets, and the path that needs the least repeated floor is kept.
+For the default ``zigzag`` rule, steps (1)-(3) are tried for both sweep axes and two
+lattice offsets, and the path that needs the least repeated plus missed floor is kept;
+steps (4)-(5) are the same work for each and are done once, for that path.
 """
 
 from __future__ import annotations
@@ -18,12 +21,22 @@ import numpy as np
 
 from fleet.core.choices import Rule
 from fleet.core.completion import complete_floor, completion_candidates
+from fleet.core.cornering import flow_vertices
 from fleet.core.coverage_grid import CoverageGrid, Direction
+from fleet.core.edge_pass import (
+    boundary_rings,
+    cells_swept,
+    clear_runs,
+    edge_swept,
+    edge_tour,
+    extend_lane_ends,
+    needed_runs,
+)
 from fleet.core.floor import Floor, coverage_grid
 from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.core.kinematics import DriveLimits
-from fleet.core.metrics import coverage_metrics, overlap_pct
-from fleet.core.trajectory import timed_trajectory
+from fleet.core.metrics import coverage_metrics, overlap_pct, swept_mask
+from fleet.core.trajectory import STRAIGHT_RAD, timed_trajectory
 from robot_agent.binn import BinnParams
 from robot_agent.planner import CoveragePlan, plan_coverage, plan_polyline
 
@@ -48,6 +61,7 @@ class OfflinePlan:
     shift: tuple[float, float]
     planning_s: float
     tries: int
+    edge_m: float = 0.0  # length of the edge pass, transits included [m]
 
 
 def start_leg(fl: Floor, anchor: np.ndarray) -> np.ndarray:
@@ -71,8 +85,9 @@ def _path_cost(fl: Floor, path_px: np.ndarray) -> float:
 
 
 def plan_offline(fl: Floor, rule: Rule = Rule.ZIGZAG, params: BinnParams | None = None,
-                 completion: bool = True, tries: int | None = None) -> OfflinePlan:
-    """Plan a complete-coverage path for one robot over ``fl`` (steps 1-4 of the recipe)."""
+                 completion: bool = True, tries: int | None = None,
+                 edge: bool = True) -> OfflinePlan:
+    """Plan a complete-coverage path for one robot over ``fl`` (steps 1-5 of the recipe)."""
     t0 = time.perf_counter()
     options = ZIGZAG_TRIES if rule == Rule.ZIGZAG else (((0.0, 0.0), None),)
     options = options[: tries if tries is not None else len(options)]
@@ -82,25 +97,42 @@ def plan_offline(fl: Floor, rule: Rule = Rule.ZIGZAG, params: BinnParams | None 
     min_gain_px = MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2
     candidates, _ = completion_candidates(fl.reachable, fl.blocked_padded,
                                           fl.clear_radius_px)
+    runs: list[np.ndarray] = []
+    if edge:
+        for ring in boundary_rings(fl.occ, fl.reachable, fl.scale, fl.robot.radius_m):
+            runs += clear_runs(ring, fl.blocked_padded, fl.clear_radius_px)
+        swept = edge_swept(fl.floor, runs, fl.scale, fl.cover_radius_map_px)
     for shift, axis in options:
         if shift not in grids:
             grids[shift] = coverage_grid(fl, shift)
         grid, start_cell = grids[shift]
-        cell_plan = plan_coverage(grid, start_cell, rule, params, lane_axis=axis)
+        covered = cells_swept(grid, fl.floor, swept, fl.scale) if edge else None
+        cell_plan = plan_coverage(grid, start_cell, rule, params, lane_axis=axis,
+                                  covered=covered)
         path = plan_polyline(grid, cell_plan, fl.blocked_padded, fl.clear_radius_px)
         path = np.concatenate([start_leg(fl, grid.anchors[start_cell])[:-1], path])
-        added = 0
-        if completion:
-            path, added = complete_floor(path, fl.floor, candidates, fl.blocked_padded,
-                                         fl.clear_radius_px, fl.cover_radius_map_px,
-                                         min_gain_px, MIN_YIELD, fl.scale)
+        if edge:
+            path = extend_lane_ends(path, fl.blocked_padded, fl.clear_radius_px, fl.cell_px)
         cost = _path_cost(fl, path) if len(options) > 1 else 0.0
         if cost < best_cost:
             best_cost = cost
             axis_name = {EAST: "rows", SOUTH: "columns", None: "none"}[axis]
-            best = OfflinePlan(rule, grid, cell_plan, path, added, axis_name, shift, 0.0,
+            best = OfflinePlan(rule, grid, cell_plan, path, 0, axis_name, shift, 0.0,
                                len(options))
     assert best is not None
+    # The edge pass and the completion are the same work whichever lanes won: added once.
+    path = best.path_px
+    if edge:
+        missed = fl.floor & ~swept_mask(fl.floor.shape, path / fl.scale, fl.cover_radius_map_px)
+        todo = needed_runs(runs, missed, fl.scale, fl.cover_radius_map_px)
+        tour = edge_tour(path[-1], todo, fl.reachable, fl.blocked_padded, fl.clear_radius_px)
+        path = np.concatenate([path, tour[1:]])
+        best.edge_m = float(np.hypot(*np.diff(tour, axis=0).T).sum()) * fl.lattice.resolution_m
+    if completion:
+        path, best.visits_added = complete_floor(path, fl.floor, candidates, fl.blocked_padded,
+                                                 fl.clear_radius_px, fl.cover_radius_map_px,
+                                                 min_gain_px, MIN_YIELD, fl.scale)
+    best.path_px = path
     best.planning_s = time.perf_counter() - t0
     return best
 
@@ -143,14 +175,23 @@ def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:
         "cells": plan.grid.n_cells,
         "escapes": plan.cell_plan.escapes,
         "visits_added": plan.visits_added,
+        "edge_pass_m": plan.edge_m,
         "floor_area_m2": m["floor_area_m2"],
         "covered_area_m2": m["covered_area_m2"],
     }
 
 
 def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
-    """Timed (t, x, y, theta) trajectory of the plan in the map frame."""
+    """Timed (t, x, y, theta) trajectory of the plan in the map frame, the turns whose
+    corner cut stays clear driven through (``fleet.core.cornering``)."""
     x, y = fl.lattice.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
-    limits = replace(DriveLimits(), max_speed_mps=fl.robot.max_speed_mps,
-                     max_turn_rate_rps=fl.robot.max_turn_rate_rps)
-    return timed_trajectory(np.column_stack([x, y]), limits)
+    limits = plan_limits(fl)
+    flow = flow_vertices(plan.path_px, fl.blocked_padded, fl.clear_radius_px,
+                         fl.lattice.resolution_m, limits, STRAIGHT_RAD)
+    return timed_trajectory(np.column_stack([x, y]), limits, flow=flow)
+
+
+def plan_limits(fl: Floor) -> DriveLimits:
+    """The drive limits a plan is timed with: the robot's speed and turn rate."""
+    return replace(DriveLimits(), max_speed_mps=fl.robot.max_speed_mps,
+                   max_turn_rate_rps=fl.robot.max_turn_rate_rps)

@@ -61,19 +61,20 @@ class PlanResult:
 
 def plan_map(map_path: Path, robot: RobotSpec, start: str | tuple[float, float],
              rule: Rule = Rule.ZIGZAG, params: BinnParams | None = None,
-             completion: bool = True) -> PlanResult:
+             completion: bool = True, edge: bool = True) -> PlanResult:
     """Load a map, plan one robot's coverage and measure it."""
     warm_up()
     t0 = time.perf_counter()
     fl = prepare_floor(load_map(map_path), robot, start)
-    return plan_on_floor(fl, rule, params, completion, time.perf_counter() - t0)
+    return plan_on_floor(fl, rule, params, completion, time.perf_counter() - t0, edge)
 
 
 def plan_on_floor(fl: Floor, rule: Rule, params: BinnParams | None = None,
-                  completion: bool = True, setup_s: float = 0.0) -> PlanResult:
+                  completion: bool = True, setup_s: float = 0.0,
+                  edge: bool = True) -> PlanResult:
     """Plan one robot's coverage of a prepared floor and measure it."""
     t0 = time.perf_counter()
-    plan = plan_offline(fl, rule, params, completion)
+    plan = plan_offline(fl, rule, params, completion, edge=edge)
     trajectory = trajectory_of(fl, plan)
     metrics = plan_metrics(fl, plan, trajectory)
     return PlanResult(fl, plan, trajectory, metrics, setup_s + time.perf_counter() - t0)
@@ -105,6 +106,7 @@ def write_plan_record(out: Path, map_path: Path, result: PlanResult,
             "lane_axis": plan.lane_axis,
             "lattice_shift_cells": list(plan.shift),
             "tries": plan.tries,
+            "edge_pass": plan.edge_m > 0,
             "speed_mps": fl.robot.max_speed_mps,
             "turn_rate_rps": fl.robot.max_turn_rate_rps,
         },
