@@ -56,13 +56,15 @@ Count = Annotated[int, msgspec.Meta(ge=0)]
 RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 XY = tuple[Finite, Finite]
 Row = tuple[Finite, Finite, Finite, Finite]  # t [s], x [m], y [m], theta [rad]
-VisitPoint = tuple[Finite, Finite, Finite, Finite]  # x [m], y [m], origin row, origin col
+# x [m], y [m], origin row, origin col, edge run (-1: a lone point), place along the run
+VisitPoint = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
 # Sizes far above any real run's, so that a huge array is refused before it is used.
 MAX_CELLS, MAX_POINTS, MAX_ROBOTS = 4_000_000, 200_000, 256
 Cells = Annotated[list[Cell], msgspec.Meta(max_length=MAX_CELLS)]
 Points = Annotated[list[XY], msgspec.Meta(max_length=MAX_POINTS)]
 Text = Annotated[str, msgspec.Meta(max_length=200)]
 MAX_LOOKAHEAD_M = 10.0
+MAX_TOLERANCE_M = 0.1
 
 
 class MessageError(ValueError):
@@ -148,7 +150,10 @@ class RouteMsg(Message, tag="route"):
     ``route_id``; with ``append``, extend the route being followed (no waypoints and
     ``append``: go on as you are); no waypoints: stand still and send a ``wake`` event
     after ``wake_ticks`` ticks (0: only on news).  ``lookahead_m`` > 0: send a
-    ``near_end`` event once the robot is that close to the last waypoint [m]."""
+    ``near_end`` event once the robot is that close to the last waypoint [m].
+    ``flow``: indices into ``waypoints`` of turns to drive through (checked by the
+    agent, ``fleet.core.cornering``); ``tolerance_m`` > 0: reach the waypoints this
+    closely (a route along a wall), instead of the base's own tolerance."""
 
     robot: RobotId
     seq: Count
@@ -157,6 +162,8 @@ class RouteMsg(Message, tag="route"):
     append: bool = False
     wake_ticks: Count = 0
     lookahead_m: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_LOOKAHEAD_M)] = 0.0
+    flow: Annotated[list[Count], msgspec.Meta(max_length=MAX_POINTS)] = []
+    tolerance_m: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_TOLERANCE_M)] = 0.0
 
 
 class IntentMsg(Message, tag="intent"):

@@ -573,8 +573,8 @@ def up(
         robots={f"robot_{i + 1}": RobotStart(start=p) for i, p in enumerate(poses)},
         robot_radius_m=cfg.robot_radius_m, coverage_width_m=cfg.coverage_width_m,
         speed=None if cfg.speed == "max" else cfg.speed, seed=cfg.seed, method=cfg.method,
-        rule=cfg.rule, max_sim_s=cfg.max_sim_s, sim=cfg.sim, out=str(out_dir.resolve()),
-        ros2=cfg.ros2 or (Ros2Settings() if ros2 else None))
+        rule=cfg.rule, max_sim_s=cfg.max_sim_s, edge_pass=cfg.edge_pass, sim=cfg.sim,
+        out=str(out_dir.resolve()), ros2=cfg.ros2 or (Ros2Settings() if ros2 else None))
     if tls is not None:
         if scenario.ros2 is not None:
             fail(TLS_NOT_ROS)

@@ -29,7 +29,7 @@ def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:
     if brain.robot in ack.assignments:
         brain.assign(ack.assignments[brain.robot], ack.revision)
     if brain.robot in ack.visits:
-        brain.visit(np.array(ack.visits[brain.robot], dtype=float).reshape(-1, 4))
+        brain.visit(np.array(ack.visits[brain.robot], dtype=float).reshape(-1, 6))
     for other, (x, y) in ack.lost.items():
         brain.lost_peer(other, x, y)
     for other in ack.rejoined:
@@ -46,7 +46,8 @@ def respond(brain: AgentBrain, event: EventMsg) -> tuple[IntentMsg, RouteMsg]:
                      route_id=event.seq if new_route else event.route_id,
                      waypoints=[(float(x), float(y)) for x, y in decision.waypoints],
                      append=decision.append, wake_ticks=max(decision.wake_ticks, 0),
-                     lookahead_m=decision.lookahead_m)
+                     lookahead_m=decision.lookahead_m, flow=list(decision.flow),
+                     tolerance_m=decision.tolerance_m)
     intent = IntentMsg(robot=brain.robot, seq=event.seq, tick=event.tick,
                        cell=max(brain.state.cell, 0),
                        next=[brain.heading_to] if brain.heading_to >= 0 else [],

@@ -27,9 +27,12 @@ import numpy as np
 
 from fleet.core.choices import Rule
 from fleet.core.completion import REACH_M
+from fleet.core.cornering import flow_vertices
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
+from fleet.core.kinematics import DriveLimits
 from fleet.core.robot_base import EventKind
+from fleet.core.trajectory import STRAIGHT_RAD
 from robot_agent.binn import BinnParams, local_activity_step
 from robot_agent.planner import (
     PlannerState,
@@ -43,6 +46,12 @@ from robot_agent.planner import (
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
 LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
+# A completion route's stops are reached this closely: leaving a stop from farther back
+# cuts the next leg towards the wall (2 cm, the base's own tolerance, cut 5 mm into an
+# edge-pass ring laid 6 mm clear, bundled map; and a robot 1.6 cm from the first
+# waypoint of its route, the pixel it was led out by, drove from there on into a wall,
+# intel_lab).
+VISIT_TOLERANCE_M = 0.003
 OFF_ANCHOR_M = 0.05  # a robot this far from its cell's anchor gets a checked lead-in
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
@@ -82,6 +91,8 @@ class Decision:
     covered: list[int]
     append: bool = False
     lookahead_m: float = 0.0  # ask the base for NEAR_END this far before the end [m]
+    flow: tuple[int, ...] = ()  # waypoints to drive through (fleet.core.cornering)
+    tolerance_m: float = 0.0  # > 0: how closely the base is to reach the waypoints [m]
 
 
 @dataclass
@@ -103,6 +114,9 @@ class AgentBrain:
     weights: ZigzagWeights = field(default_factory=ZigzagWeights)
     patience_ticks: int = 40
     stuck_ticks: int = 60  # a cell given up on is avoided for 10 x this many ticks
+    # The base's drive limits: turns its routes mark for driving through are checked
+    # with the corner speeds these give (the simulated bases use the defaults).
+    limits: DriveLimits = field(default_factory=DriveLimits)
 
     def __post_init__(self) -> None:
         n = self.world.n_cells
@@ -128,6 +142,7 @@ class AgentBrain:
         self.avoid: dict[int, int] = {}  # cell -> ticks left
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
         self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
+        self.chain: list[np.ndarray] = []  # the edge-pass points of the route out
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.resume_at = (np.nan, np.nan)  # where the robot stood at that visit [m]
         self.pending_resume: tuple[int, int] | None = None
@@ -175,12 +190,18 @@ class AgentBrain:
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
-        (x [m], y [m], origin row, origin col), the origin a reachable lattice pixel from
-        which a straight move reaches the point.  A new list replaces the old one; the
-        point the robot is driving to and the points it has set out for before (reached,
-        or given up: no route, stuck on the way) are left out, so a re-shared list cannot
-        send it round the same failure again."""
-        visits = [np.asarray(p, dtype=float) for p in points]
+        (x [m], y [m], origin row, origin col, edge run, place; rows of 4 are lone
+        points), the origin a reachable lattice pixel from which a straight move reaches
+        the point; points of one edge-pass run (run >= 0) are driven one after the other.
+        A new list replaces the old one; the point the robot is driving to and the
+        points it has set out for before (reached, or given up: no route, stuck on the
+        way) are left out, so a re-shared list cannot send it round the same failure
+        again."""
+        points = np.asarray(points, dtype=float)
+        if points.size and points.reshape(len(points), -1).shape[1] == 4:  # lone points
+            points = np.column_stack([points.reshape(-1, 4), np.full(len(points), -1.0),
+                                      np.zeros(len(points))])
+        visits = [np.asarray(p, dtype=float) for p in points.reshape(-1, 6)]
         if self.tried:
             tried = np.array(self.tried)
             visits = [p for p in visits if np.hypot(*(tried - p[:2]).T).min() > REACH_M]
@@ -207,9 +228,73 @@ class AgentBrain:
             if route is None and self.body_xy:
                 route = self._route_to(here, goal, static)
             if route is not None:
-                return route
+                return self._chain_on(goal, route, blocked)
             self.given_up[GiveUp.NO_ROUTE] += 1
         return None
+
+    def _chain_on(self, goal: np.ndarray, route: np.ndarray, blocked: set[int]) -> np.ndarray:
+        """The route [m] to an edge-pass point driven on through the pending points of
+        its run, one after the other (the way with more of them), while each leg is
+        clear and no peer holds the cell; ``self.chain`` keeps them, in order."""
+        self.chain = [goal]
+        if goal[4] < 0:
+            return route
+        fl = self.world.floor
+        blocked_padded = self.lattice[0]
+        place = {int(p[5]): k for k, p in enumerate(self.visits) if p[4] == goal[4]}
+        ways = []
+        for step in (1, -1):
+            run, at = [], int(goal[5]) + step
+            while at in place:
+                run.append(place[at])
+                at += step
+            ways.append(run)
+        last = goal
+        for k in max(ways, key=len):
+            p = self.visits[k]
+            a = np.array(fl.lattice.world_to_pixel(last[0], last[1]), dtype=float)
+            b = np.array(fl.lattice.world_to_pixel(p[0], p[1]), dtype=float)
+            if int(self.world.cell_of(p[0], p[1])) in blocked or not segment_is_clear(
+                    blocked_padded, a[0], a[1], b[0], b[1], self.world.edge_radius_px):
+                break
+            self.chain.append(p)
+            last = p
+        chained = {id(p) for p in self.chain[1:]}
+        self.visits = [p for p in self.visits if id(p) not in chained]
+        self.tried += [p[:2].copy() for p in self.chain[1:]]
+        self.pending_resume = (int(last[2]), int(last[3]))
+        return np.concatenate([route, np.array([p[:2] for p in self.chain[1:]]).reshape(-1, 2)])
+
+    def _flow_of(self, points: np.ndarray) -> tuple[int, ...]:
+        """Indices of the route's waypoints [m] the base may drive through: small turns
+        whose corner cut keeps the footprint clear by the edge pass's margin
+        (``fleet.core.cornering``)."""
+        if len(points) < 3:
+            return ()
+        fl = self.world.floor
+        r, c = fl.lattice.world_to_pixel(points[:, 0], points[:, 1])
+        marks = flow_vertices(np.column_stack([r, c]), self.lattice[0],
+                              self.world.edge_radius_px, fl.lattice.resolution_m,
+                              self.limits, STRAIGHT_RAD)
+        return tuple(int(k) for k in np.nonzero(marks)[0])
+
+    def _give_back(self, x: float, y: float) -> None:
+        """A route along an edge-pass run given up at (x, y) [m]: its points after the one
+        nearest to the robot go back to the pending points; that one stays given up, so
+        that two robots that hold each other up do not try the same point for ever."""
+        if len(self.chain) < 2:
+            self.chain = []
+            return
+        gaps = np.hypot(*(np.array([p[:2] for p in self.chain]) - [x, y]).T)
+        back = self.chain[int(np.argmin(gaps)) + 1:]
+        if not back:
+            self.chain = []
+            return
+        self.visits = back + self.visits
+        keep = [t for t in self.tried
+                if np.hypot(*(np.array([p[:2] for p in back]) - t).T).min() > 1e-9]
+        self.tried = keep
+        self.chain = []
 
     def _route_to(self, here: np.ndarray, goal: np.ndarray,
                   lattice: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
@@ -221,7 +306,11 @@ class AgentBrain:
         b_r, b_c = fl.lattice.world_to_pixel(np.array(goal[0]), np.array(goal[1]))
         a = np.array([float(a_r), float(a_c)])
         b = np.array([float(b_r), float(b_c)])
-        if segment_is_clear(blocked_padded, a[0], a[1], b[0], b[1], fl.clear_radius_px):
+        # An edge-pass point lies closer to the wall than planning allows: the leg that
+        # ends on it is checked with the edge pass's radius.
+        last_px = self.world.edge_radius_px if len(goal) > 4 and goal[4] >= 0 \
+            else fl.clear_radius_px
+        if segment_is_clear(blocked_padded, a[0], a[1], b[0], b[1], last_px):
             self.pending_resume = (int(goal[2]), int(goal[3]))
             return goal[None, :2]
         origin = (int(goal[2]), int(goal[3]))
@@ -243,10 +332,19 @@ class AgentBrain:
             return None
         # The first leg, from where the robot stands (within the controller's few
         # millimetres of a checked point) to a pixel it came from, is not re-checked.
-        rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
-        rest = shortcut_polyline(blocked_padded, rest, fl.clear_radius_px)
-        if not polyline_is_clear(blocked_padded, rest, fl.clear_radius_px):
-            return None
+        if last_px == fl.clear_radius_px:
+            rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
+            rest = shortcut_polyline(blocked_padded, rest, fl.clear_radius_px)
+            if not polyline_is_clear(blocked_padded, rest, fl.clear_radius_px):
+                return None
+        else:  # to the origin as planned, then the last leg with the edge pass's radius
+            rest = shortcut_polyline(blocked_padded, np.array(pixels, dtype=float) + 0.5,
+                                     fl.clear_radius_px)
+            if not polyline_is_clear(blocked_padded, rest, fl.clear_radius_px) or \
+                    not segment_is_clear(blocked_padded, rest[-1, 0], rest[-1, 1], b[0],
+                                         b[1], last_px):
+                return None
+            rest = np.concatenate([rest, b[None]])
         self.pending_resume = origin
         return self.world.to_xy(self._skip_ahead(a, np.concatenate([lead, rest]),
                                                  blocked_padded))
@@ -396,6 +494,8 @@ class AgentBrain:
         extension_seq, self.extension_seq = self.extension_seq, None
         if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
             self.early = False
+            if self.target < 0:
+                self._give_back(x, y)
             self._abandon_move()
             # Given up on the way, off the visit point it stood at: routes no longer start
             # from that point's origin (one that did drove into a wall from where the
@@ -416,6 +516,7 @@ class AgentBrain:
                 self.resume = None
             else:
                 self.resume, self.resume_at = self.pending_resume, (x, y)
+                self.chain = []
         elif (event == EventKind.WAKE and self.driving) or event == EventKind.REJOINED:
             # The base stands without a route: the answer that gave it one never came
             # (lost with a restarted coordinator, the router), or this robot counted as
@@ -465,7 +566,10 @@ class AgentBrain:
             points = self._next_visit(x, y)
             if points is not None:
                 self.mode = Mode.COMPLETING
-                return self._follow(points, -1, newly)
+                move = self._follow(points, -1, newly)
+                move.flow = self._flow_of(points)
+                move.tolerance_m = VISIT_TOLERANCE_M
+                return move
             self.mode = Mode.WAITING
             if self.waited > self.patience_ticks:  # a peer parks by the last points
                 self.tried.append(self.visits.pop(0)[:2].copy())

@@ -174,7 +174,8 @@ class RosDriver:
         route = self.decide(event)
         with self.lock:
             return self.base.take(route.route_id, waypoints_of(route), route.wake_ticks,
-                                  route.append, route.lookahead_m)
+                                  route.append, route.lookahead_m, tuple(route.flow),
+                                  route.tolerance_m)
 
     def _event(self, kind: EventKind) -> bus.EventMsg:
         base = self.base
@@ -187,7 +188,8 @@ class RosDriver:
 
     def _follow(self, route: bus.RouteMsg) -> None:
         self.base.base.follow(route.route_id, waypoints_of(route), self.base.tick,
-                              route.wake_ticks, route.append, route.lookahead_m)
+                              route.wake_ticks, route.append, route.lookahead_m,
+                              tuple(route.flow), route.tolerance_m)
 
     def _think(self) -> None:
         """The brain's thread (wall-clock mode): events in, routes out, in order."""

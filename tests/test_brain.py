@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
+from fleet.coordinator.completion_book import completion_book
 from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.completion import REACH_M
 from fleet.core.fleet_world import BODY_GUARD_M, build_world
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
-from robot_agent.brain import AgentBrain
+from robot_agent.brain import VISIT_TOLERANCE_M, AgentBrain
 
 
 @pytest.fixture(scope="module")
@@ -121,3 +123,50 @@ def test_a_lost_peer_blocks_what_the_coordinator_gives_up_and_no_more(world):
     brain.lost_peer("robot_2", *body)
     assert "robot_2" not in brain.peers
     assert brain.blocked_cells() == set(np.nonzero(book.blocked)[0].tolist())
+
+
+def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
+    """Completion points of one edge-pass run go out as one route, in order, reached
+    within millimetres; the robot sweeps them all without touching the wall. A route
+    given up on the way gives the points it has not reached back, but the one it was
+    at."""
+    occ, world = world
+    anchors = world.to_xy(world.grid.anchors)
+    rows = {"robot_1": [(float(k), x, y, 0.0) for k, (x, y) in enumerate(anchors)]}
+    points = completion_book(world, rows, ["robot_1"]).points
+    run = points[points[:, 4] == points[0, 4]]
+    assert len(run) >= 5
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)  # no cells: straight to the completion points
+    brain.visit(run)
+    origin = world.floor.lattice.pixel_to_world(run[0, 2] + 0.5, run[0, 3] + 0.5)
+    sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
+    st = sim.reset(0, {"robot_1": (float(origin[0]), float(origin[1]), 0.0)})["robot_1"]
+    decision = brain.decide(EventKind.WAKE, 0, st.x, st.y, 1)
+    assert decision.tolerance_m == VISIT_TOLERANCE_M
+    route = decision.waypoints
+    along = [int(np.argmin(np.hypot(*(route - p[:2]).T))) for p in run]
+    assert len(run) == len(brain.chain) and along == sorted(along)  # all, in order
+    base = RobotBase(BaseParams())
+    base.follow(1, route, 0, flow=decision.flow, tolerance_m=decision.tolerance_m)
+    passed = np.full(len(run), np.inf)
+    for tick in range(1, 20_000):
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        passed = np.minimum(passed, np.hypot(*(run[:, :2] - (st.x, st.y)).T))
+        if kind is not None:
+            assert kind == EventKind.DONE
+            break
+        st = sim.step({"robot_1": command})["robot_1"]
+    assert not sim.collisions
+    assert passed.max() < REACH_M
+    # Given up half-way: the points after the one it stands at go back (and out again,
+    # from there), that one not.
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.visit(run)
+    brain.decide(EventKind.WAKE, 0, float(origin[0]), float(origin[1]), 1)
+    half = len(run) // 2
+    brain.decide(EventKind.BLOCKED, 10, float(run[half, 0]), float(run[half, 1]), 2, 1)
+    again = sorted(int(p[5]) for p in [*brain.visits, *brain.chain] if p[4] == run[0, 4])
+    assert again == list(range(half + 1, len(run)))

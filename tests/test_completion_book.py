@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
-from fleet.coordinator.completion_book import REACH_M, CompletionBook
-from fleet.core.fleet_world import build_world
+from fleet.coordinator.completion_book import REACH_M, CompletionBook, completion_book
+from fleet.core.fleet_world import EDGE_CLEARANCE_M, FLEET_EDGE_MARGIN_M, build_world
 from fleet.core.footprint import RobotSpec
+from fleet.core.geometry import segment_is_clear
 from fleet.core.maps import load_map
 
 
@@ -30,7 +31,7 @@ def test_a_point_is_done_once_a_robot_centre_passes_within_reach(world):
     book.passed(np.array([near, far]))
     assert book.done.tolist() == [True, False, False]
     assert book.pending("robot_1") == 1 and book.pending("robot_2") == 1
-    np.testing.assert_allclose(book.points_of("robot_1"), points[1:2])
+    np.testing.assert_allclose(book.points_of("robot_1")[:, :4], points[1:2])
 
 
 def test_an_idle_robot_gets_a_share_and_the_busy_one_keeps_its_next_point(world):
@@ -73,3 +74,31 @@ def test_a_lost_robots_points_go_to_the_others(world):
     assert book.pending("robot_2") == 0
     assert book.pending("robot_1") + book.pending("robot_3") == 11
     assert not book.robot_lost("robot_2", world, here)  # nothing left to hand over
+
+
+def test_the_walls_missed_come_first_as_edge_pass_runs(world):
+    """With only the cells' anchors driven, the floor along the walls is missed: it is
+    handed out as runs of points on the edge pass (consecutive places, a few millimetres
+    beyond the true radius from the walls), lone points after them; without the edge
+    pass only lone points."""
+    anchors = world.to_xy(world.grid.anchors)
+    rows = {"robot_1": [(float(k), x, y, 0.0) for k, (x, y) in enumerate(anchors)]}
+    book = completion_book(world, rows, ["robot_1"])
+    edge = book.points[book.points[:, 4] >= 0]
+    assert len(edge) > 50 and (book.points[:len(edge), 4] >= 0).all()  # runs first
+    for run in np.unique(edge[:, 4]):
+        places = edge[edge[:, 4] == run, 5]
+        assert np.array_equal(places, np.arange(len(places)))
+    fl = world.floor
+    r, c = fl.lattice.world_to_pixel(edge[:, 0], edge[:, 1])
+    true_px = (0.15 + EDGE_CLEARANCE_M) / fl.lattice.resolution_m
+    near_px = (0.15 + FLEET_EDGE_MARGIN_M * 1.5 + 0.002) / fl.lattice.resolution_m
+    centres = list(zip(r, c, strict=True))
+    clear = [segment_is_clear(fl.blocked_padded, a, b, a, b, true_px) for a, b in centres]
+    touching = [not segment_is_clear(fl.blocked_padded, a, b, a, b, near_px)
+                for a, b in centres]
+    assert all(clear) and np.mean(touching) > 0.9
+    lone = completion_book(world, rows, ["robot_1"], edge_pass=False)
+    assert (lone.points[:, 4] < 0).all()
+    # The runs sweep the band the lone points would leave in scallops.
+    assert len(book.points[book.points[:, 4] < 0]) < len(lone.points)

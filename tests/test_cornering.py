@@ -77,9 +77,10 @@ def test_corner_speeds_fall_with_the_turn_and_stop_beyond_the_flow_limit():
     assert all(a >= b for a, b in itertools.pairwise(speeds)) and speeds[-1] > 0
     assert corner_speed(FLOW_MAX_RAD + 0.01, 1.0, 1.0, lim) == 0.0
     assert corner_speed(math.pi / 2, 1.0, 1.0, lim) == 0.0  # a lane's quarter turn stops
-    # Short segments: the turn window fits in half of each.
+    # Short segments: the turn window fits in a quarter of each; a few centimetres stop.
     lag = math.sqrt(0.2 / lim.max_angular_accel_rps2)
-    assert corner_speed(0.2, 0.04, 1.0, lim) == pytest.approx(0.02 / lag)
+    assert corner_speed(0.2, 0.12, 1.0, lim) == pytest.approx(0.03 / lag)
+    assert corner_speed(0.2, 0.04, 1.0, lim) == 0.0
 
 
 @pytest.mark.parametrize("turn", [0.1, 0.3, 0.5])

@@ -8,9 +8,10 @@ from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import BUNDLED_MAP, SMALL_MAP
 
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
-from fleet.coordinator.completion_book import share_points
+from fleet.coordinator.completion_book import REACH_M, share_points
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
+from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -331,7 +332,13 @@ def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_los
     policy.book.merge(list(range(world.n_cells)))  # every cell covered
     ack = batch(2.0)
     assert ack.visits and policy.visits.pending("robot_3") > 0
-    held = policy.visits.pending("robot_3")
+    # The robots stand still at their starts: robot_3's points within reach of one of
+    # them count as reached; the rest it keeps.
+    book = policy.visits
+    mine = book.points[(book.owner == robots.index("robot_3")) & ~book.done, :2]
+    at = np.array([starts[r][:2] for r in robots])
+    reached = (np.hypot(*(mine[:, None, :] - at[None]).transpose(2, 0, 1)) <= REACH_M).any(1)
+    held = len(mine) - int(reached.sum())
     for k in range(1, 12):  # well past the re-share cooldown; robot_3 says nothing more
         for r in ("robot_1", "robot_2"):
             intent(r, "completing", 5)
@@ -342,3 +349,21 @@ def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_los
     assert ack.end == "" and policy.visits.pending("robot_3") == 0
     handed = sum(len(ack.visits.get(r, [])) for r in ("robot_1", "robot_2"))
     assert handed >= held
+
+
+def test_the_edge_pass_sweeps_the_wall_band_the_lanes_leave(small_world):
+    """Three robots on turtlebot3_world, through the completion: with the edge pass they
+    sweep 98 % of the floor on the 1 cm grid (95.4 % with lone points only), without
+    touching a wall."""
+    occ, world = small_world
+    figures = {}
+    for edge in (True, False):
+        starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+        sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
+        result = run_fleet(world, sim, starts, max_sim_s=5000, edge_pass=edge)
+        assert result.completed
+        assert_never_touching(occ, result)
+        fine = fine_coverage(occ, 0.15, 0.3, list(result.trajectories.values()))
+        figures[edge] = (fine.coverage_pct, len(sim.collisions))
+    assert figures[True][0] >= 97.5 and figures[True][1] == 0, figures
+    assert figures[True][0] >= figures[False][0] + 2.0, figures

@@ -1,12 +1,14 @@
 """The coordinator's floor-completion points: which robot visits which, and which are done.
 
 Once every cell is covered, the floor the robots' paths missed is handed out as visit
-points (``fleet.core.completion``).  A static split cannot know what each tour will
-cost (dense points near one robot, scattered ones far from another), so the book is
-re-shared like the cells: when a robot has run out of points while others still hold
-some, the points nobody has reached yet are split again among the robots where they
-stand.  A point is reached when a robot centre passed within ``REACH_M`` of it (the
-controller stops within 2 cm of a waypoint).
+points: first the pieces of the edge pass (``fleet.core.edge_pass``: the boundary rings
+of the free space, where they sweep missed floor) as runs of points a robot drives one
+after the other, then lone points for what the pieces leave (``fleet.core.completion``).
+A static split cannot know what each tour will cost (dense points near one robot,
+scattered ones far from another), so the book is re-shared like the cells: when a robot
+has run out of points while others still hold some, the points nobody has reached yet
+are split again among the robots where they stand.  A point is reached when a robot
+centre passed within ``REACH_M`` of it (the controller stops within 2 cm of a waypoint).
 """
 
 from __future__ import annotations
@@ -14,23 +16,29 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from decomposition import DecompositionError, decompose
 from fleet.coordinator.coverage_book import distinct_cells
 from fleet.core.completion import REACH_M, choose_visit_points, completion_candidates
+from fleet.core.edge_pass import needed_pieces
 from fleet.core.fleet_world import FleetWorld
 from fleet.core.footprint import coverage_radius_px
+from fleet.core.geometry import segment_is_clear
 from fleet.core.metrics import sweep_into
 
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
+EDGE_JOIN_M = 1.0  # edge-pass pieces closer than this along a ring are driven as one [m]
+COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
 
 
 @dataclass
 class CompletionBook:
-    """Visit points (x [m], y [m], origin row, origin col [lattice px]) and their owners."""
+    """Visit points (x [m], y [m], origin row, origin col [lattice px], edge run, place
+    along it; rows of 4 are lone points) and their owners."""
 
     robots: list[str]
     points: np.ndarray
@@ -39,12 +47,12 @@ class CompletionBook:
     revision: int = 0
 
     def __post_init__(self) -> None:
-        self.points = np.asarray(self.points, dtype=float).reshape(-1, 4)
+        self.points = as_visit_rows(self.points)
         self.owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
         self.done = np.zeros(len(self.points), dtype=bool)  # reached, or given up
 
     def points_of(self, robot: str) -> np.ndarray:
-        """The points ``robot`` has still to visit, (n, 4)."""
+        """The points ``robot`` has still to visit, (n, COLUMNS)."""
         return self.points[(self.owner == self.robots.index(robot)) & ~self.done]
 
     def pending(self, robot: str) -> int:
@@ -108,11 +116,58 @@ class CompletionBook:
         return True
 
 
+def as_visit_rows(points) -> np.ndarray:
+    """Visit points as (n, COLUMNS) rows; rows of 4 (x, y, origin) are lone points."""
+    points = np.asarray(points, dtype=float)
+    if points.size == 0:
+        return np.zeros((0, COLUMNS))
+    points = points.reshape(len(points), -1)
+    if points.shape[1] == 4:
+        points = np.column_stack([points, np.full(len(points), -1.0), np.zeros(len(points))])
+    return points.reshape(-1, COLUMNS)
+
+
+def edge_points(world: FleetWorld, missed: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The edge pass's pieces that sweep ``missed`` floor (map mask) as visit rows (one
+    run id per piece, places in driving order), and the pieces [lattice px].  A vertex
+    whose origin (the nearest reachable lattice pixel) is not joined to it by a clear
+    straight move ends its piece there."""
+    fl = world.floor
+    cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
+    pieces = needed_pieces(world.edge_runs, missed, fl.scale, cover_px,
+                           EDGE_JOIN_M / fl.lattice.resolution_m)
+    if not pieces:
+        return np.zeros((0, COLUMNS)), []
+    _, (ir, ic) = ndimage.distance_transform_edt(~fl.reachable, return_indices=True)
+    h, w = fl.reachable.shape
+    rows, kept = [], []
+    for piece in pieces:
+        r = np.clip(piece[:, 0].astype(np.int64), 0, h - 1)
+        c = np.clip(piece[:, 1].astype(np.int64), 0, w - 1)
+        origin = np.column_stack([ir[r, c], ic[r, c]])
+        ok = np.array([segment_is_clear(fl.blocked_padded, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
+                                        world.edge_radius_px)
+                       for o, p in zip(origin, piece, strict=True)])
+        # Cut at vertices without a way in: each run of reachable vertices is a piece.
+        for run in np.split(np.arange(len(piece)), np.flatnonzero(~ok)):
+            run = run[ok[run]]
+            if len(run) < 2:
+                continue
+            x, y = world.to_xy(piece[run]).T
+            run_id = len(kept)
+            kept.append(piece[run])
+            rows += [[float(a), float(b), float(o[0]), float(o[1]), float(run_id), float(k)]
+                     for k, (a, b, o) in enumerate(zip(x, y, origin[run], strict=True))]
+    return np.array(rows, dtype=float).reshape(-1, COLUMNS), kept
+
+
 def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
-                    bodies: tuple[tuple[float, float], ...] = ()) -> CompletionBook:
-    """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as visit
-    points shared among the ``alive`` robots where they stand (see ``share_points``);
-    none under a lost robot's body (``bodies``: where they stand [m])."""
+                    bodies: tuple[tuple[float, float], ...] = (),
+                    edge_pass: bool = True) -> CompletionBook:
+    """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as edge
+    pass pieces (unless not ``edge_pass``) and lone visit points (see the module),
+    shared among the ``alive`` robots where they stand (see ``share_points``); none
+    under a lost robot's body (``bodies``: where they stand [m])."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     swept = np.zeros(fl.occ.shape, dtype=bool)
@@ -122,6 +177,10 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
         xy = np.array(traj)[:, 1:3]
         r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
         sweep_into(swept, np.column_stack([r, c]), cover_px)
+    missed = world.measured_floor & ~swept
+    edge, pieces = edge_points(world, missed) if edge_pass else (np.zeros((0, COLUMNS)), [])
+    for piece in pieces:
+        sweep_into(swept, piece / fl.scale, cover_px)
     missed = world.measured_floor & ~swept
     candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
                                                 fl.clear_radius_px)
@@ -133,8 +192,8 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
     for row, col, _, index in chosen:
         x, y = fl.lattice.pixel_to_world(np.array(row * fl.scale), np.array(col * fl.scale))
         origin = origins[int(index)]
-        points.append([float(x), float(y), origin[0], origin[1]])
-    points = np.array(points, dtype=float).reshape(-1, 4)
+        points.append([float(x), float(y), origin[0], origin[1], -1.0, 0.0])
+    points = np.concatenate([edge, np.array(points, dtype=float).reshape(-1, COLUMNS)])
     for xy in bodies:
         points = points[~world.under_body(points[:, :2], xy)]
     if not alive:

@@ -50,6 +50,7 @@ class CoordinatorPolicy:
     starts: dict[str, tuple[float, float, float]]
     method: str = "geodesic"
     max_sim_s: float = 36_000.0
+    edge_pass: bool = True  # completion along the walls first (completion_book)
     book: CoverageBook = field(init=False)
     visits: CompletionBook | None = field(init=False, default=None)
     rows: dict[str, list[tuple[float, float, float, float]]] = field(init=False)
@@ -176,11 +177,12 @@ class CoordinatorPolicy:
             self.completing_t = self.t
             self.last_rebalance = self.t  # idle robots have not heard of their points yet
             self.visits = completion_book(self.world, self.rows, alive,
-                                          tuple(self.bodies.values()))
+                                          tuple(self.bodies.values()), self.edge_pass)
             ack.visits = self.visit_points()
             self._points_sent(batch.tick)
+            edge = int((self.visits.points[:, 4] >= 0).sum())
             self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
-                            "completion points")
+                            f"completion points ({edge} on the edge pass)")
         ack.revision = self.book.revision
         ack.end = self._end(alive)  # (4)
         return ack

@@ -62,7 +62,8 @@ class CoordinatorProcess:
         self.robots = scenario.robot_ids
         self.policy = CoordinatorPolicy(self.world, self.robots,
                                         {r: scenario.start(r) for r in self.robots},
-                                        scenario.method, scenario.max_sim_s)
+                                        scenario.method, scenario.max_sim_s,
+                                        scenario.edge_pass)
         self.ctx = bus.FleetContext(frozenset(self.robots), self.world.n_cells)
         self.state = threading.Lock()  # the policy; callbacks never wait long for it
         self.mail = threading.Condition()  # what the callbacks hand the main loop

@@ -61,7 +61,9 @@ class ControllerParams:
 @dataclass
 class WaypointFollower:
     """Follows ``waypoints`` (N, 2) [m]; ``index`` is the waypoint being approached.
-    ``flow``: indices of waypoints that may be driven through (see the module)."""
+    ``flow``: indices of waypoints that may be driven through (see the module);
+    ``tolerance_m`` > 0 replaces the position tolerance (a route along a wall, planned
+    a few millimetres clear, has its stops reached that closely)."""
 
     waypoints: np.ndarray
     params: ControllerParams = field(default_factory=ControllerParams)
@@ -69,6 +71,7 @@ class WaypointFollower:
     turning: bool = True
     flow: tuple[int, ...] = ()
     flowing: float = 0.0  # the corner speed [m/s] of the turn being driven through; 0: none
+    tolerance_m: float = 0.0
 
     def __post_init__(self) -> None:
         self.waypoints = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
@@ -147,17 +150,17 @@ class WaypointFollower:
         """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega)."""
         p = self.params
         lim = p.limits
+        tolerance = self.tolerance_m if self.tolerance_m > 0 else p.position_tolerance_m
         while not self.done:
             tx, ty = self._xy[self.index]
             d = math.hypot(tx - x, ty - y)
             corner = self._corner.get(self.index)
             if corner is not None and not self.turning and d <= max(
-                    p.position_tolerance_m,
-                    corner_window_m(corner[1], min(abs(v), corner[0]), lim)):
+                    tolerance, corner_window_m(corner[1], min(abs(v), corner[0]), lim)):
                 self.index += 1  # driven through: turn on the way, at the corner speed
                 self.flowing = corner[0]
                 continue
-            if d <= p.position_tolerance_m:
+            if d <= tolerance:
                 self.index += 1
                 self.flowing = 0.0
                 self.turning = self.done or self._needs_turn(x, y, theta)

@@ -15,11 +15,14 @@ Its path then stays inside the triangle of the switching point S, the vertex V a
 next waypoint W, at most D sin(phi) from V (the distance from V to the chord S-W).
 With the cut bounded by CORNER_CUT_M:
 
-    v_k = min(v_max, cut / (sin(phi) sqrt(phi / alpha)), (L / 2) / sqrt(phi / alpha))
+    v_k = min(v_max, cut / (sin(phi) sqrt(phi / alpha)), (L / 4) / sqrt(phi / alpha))
 
-(L the shorter of the two segments at the vertex: windows of neighbouring vertices do
-not overlap), for phi up to FLOW_MAX_RAD (the turn's peak rate sqrt(phi alpha) stays
-below the turn-rate limit).  Whoever makes a route checks that the footprint stays
+(L the shorter of the two segments at the vertex: a turn is over well before the next
+one's window), for phi up to FLOW_MAX_RAD (the turn's peak rate sqrt(phi alpha) stays
+below the turn-rate limit) and segments of at least MIN_FLOW_SEGMENT_M: on an offset
+arc's few-centimetre segments the robot aims at a waypoint so close that its heading
+lags from one turn into the next, and it left the corner's triangle (6 mm towards a
+wall, bundled map); such vertices stop.  Whoever makes a route checks that the footprint stays
 clear along the chord S-W (``flow_vertices``): with the checked segments S-V and V-W,
 the disk swept over the triangle is covered.  Other turns stop, as before.
 """
@@ -36,6 +39,7 @@ from fleet.core.kinematics import DriveLimits
 FLOW_MAX_RAD = 0.6  # turns up to this are driven through [rad]
 CORNER_CUT_M = 0.01  # a turn driven through leaves the path by at most this, inwards [m]
 MIN_CORNER_SPEED_MPS = 0.03  # slower than this a stop and a turn in place is as good
+MIN_FLOW_SEGMENT_M = 0.1  # both segments at a turn driven through are this long [m]
 
 
 def turn_angles(points: np.ndarray) -> np.ndarray:
@@ -50,11 +54,13 @@ def corner_speed(turn_rad: float, before_m: float, after_m: float, limits: Drive
                  cut_m: float = CORNER_CUT_M) -> float:
     """The speed [m/s] to pass a vertex turning by ``turn_rad`` between segments of
     ``before_m`` and ``after_m`` (0 when it is not driven through: a stop)."""
-    if turn_rad > FLOW_MAX_RAD or turn_rad <= 0.0:
-        return limits.max_speed_mps if turn_rad <= 0.0 else 0.0
+    if turn_rad <= 0.0:
+        return limits.max_speed_mps
+    if turn_rad > FLOW_MAX_RAD or min(before_m, after_m) < MIN_FLOW_SEGMENT_M:
+        return 0.0
     lag = math.sqrt(turn_rad / limits.max_angular_accel_rps2)  # D / v [s]
     v = min(limits.max_speed_mps, cut_m / (math.sin(turn_rad) * lag),
-            0.5 * min(before_m, after_m) / lag)
+            0.25 * min(before_m, after_m) / lag)
     return v if v >= MIN_CORNER_SPEED_MPS else 0.0
 
 

@@ -298,3 +298,4 @@ def needed_pieces(runs: list[np.ndarray], missed: np.ndarray, scale: int,
             out.append(np.concatenate([run[max(last[0] - 1, 0):-1], run[:first[1] + 2]]))
         out += [run[max(a - 1, 0):b + 2] for a, b in parts]
     return [piece for piece in out if len(piece) >= 2]
+

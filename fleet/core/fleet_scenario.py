@@ -13,6 +13,7 @@ command line, which win::
     method: geodesic                # decomposition.Method
     rule: zigzag                    # fleet.core.choices.Rule
     max_sim_s: 36000
+    edge_pass: true                 # completion along the walls (false: points only)
     sim:
       dt_s: 0.05
       lidar: {beams: 180, fov_deg: 360, range_m: 8.0, noise_std_m: 0.01}
@@ -133,6 +134,9 @@ class RunChoices(Settings):
     method: Method = Method.GEODESIC
     rule: Rule = Rule.ZIGZAG
     max_sim_s: MaxSimS = 36_000.0
+    # Once the cells are covered, sweep the wall band along the free space's boundary
+    # (False: lone visit points only; faster, about 1-4 pp less floor on the 1 cm grid).
+    edge_pass: bool = True
     sim: SimSettings = SimSettings()
     ros2: Ros2Settings | None = None  # None: the simulator's own robot interface
 

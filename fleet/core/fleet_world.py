@@ -14,6 +14,7 @@ import numpy as np
 
 from decomposition import spread_cells
 from fleet.core.coverage_grid import CoverageGrid
+from fleet.core.edge_pass import boundary_rings, clear_runs
 from fleet.core.floor import Floor, coverage_grid, prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import shortcut_polyline
@@ -27,6 +28,11 @@ BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and
 # (robot_agent.brain.LOOKAHEAD_M, 0.15 m): a claim of a cell whose anchor lies farther
 # than this many cell edges from where the robot says it stands is not plausible.
 CLAIM_REACH_CELLS = 1.5
+# The edge pass runs this much beyond the true radius (simplified by half of it), and its
+# legs are checked this much beyond: a route along a ring keeps to its segments within
+# a few millimetres (turns driven through cut 1 cm only where the chord is clear).
+FLEET_EDGE_MARGIN_M = 0.006
+EDGE_CLEARANCE_M = 0.002
 
 
 @dataclass
@@ -45,6 +51,24 @@ class FleetWorld:
     @property
     def n_cells(self) -> int:
         return self.grid.n_cells
+
+    @property
+    def edge_radius_px(self) -> float:
+        """Radius [lattice px] edge-pass legs are checked with: the true radius and
+        EDGE_CLEARANCE_M."""
+        fl = self.floor
+        return (fl.robot.radius_m - PLANNING_CLEARANCE_M + EDGE_CLEARANCE_M) / \
+            fl.lattice.resolution_m
+
+    @cached_property
+    def edge_runs(self) -> list[np.ndarray]:
+        """The edge pass's runs [lattice px] (``fleet.core.edge_pass``) for the true
+        radius: rings FLEET_EDGE_MARGIN_M beyond it, cut where a segment is not clear."""
+        fl = self.floor
+        rings = boundary_rings(fl.occ, fl.reachable, fl.scale,
+                               fl.robot.radius_m - PLANNING_CLEARANCE_M, FLEET_EDGE_MARGIN_M)
+        return [run for ring in rings
+                for run in clear_runs(ring, fl.blocked_padded, self.edge_radius_px)]
 
     def cell_of(self, x: float, y: float) -> int:
         """The coverage cell whose block holds the point (x, y) [m], or -1."""

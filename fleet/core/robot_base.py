@@ -93,12 +93,13 @@ class RobotBase:
 
     def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
                append: bool = False, lookahead_m: float = 0.0,
-               flow: tuple[int, ...] = ()) -> None:
+               flow: tuple[int, ...] = (), tolerance_m: float = 0.0) -> None:
         """Take a route (N, 2) [m]; with no waypoints, stand still and ask again after
         ``wake_ticks`` (0: only when something happens).  ``append`` extends the route
         being followed instead of replacing it.  ``lookahead_m`` > 0: report NEAR_END
         once the robot is that close to the (new) last waypoint [m].  ``flow``: indices
-        of waypoints the route's maker checked for driving through (see the controller)."""
+        of waypoints the route's maker checked for driving through, ``tolerance_m`` (> 0)
+        how close its waypoints are to be reached (see the controller)."""
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         if append:
             # Go on (with more waypoints, if any).  With no route left the base has
@@ -114,7 +115,8 @@ class RobotBase:
         self.last_distance = math.inf
         self.last_index = 0
         if len(points):
-            self.follower = WaypointFollower(points, self.params.controller, flow=tuple(flow))
+            self.follower = WaypointFollower(points, self.params.controller, flow=tuple(flow),
+                                             tolerance_m=tolerance_m)
             self.wake_tick = None
         else:
             self.follower = None

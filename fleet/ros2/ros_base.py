@@ -198,10 +198,12 @@ class RosBase:
         return command, kind
 
     def take(self, route_id: int, waypoints: np.ndarray, wake_ticks: int, append: bool,
-             lookahead_m: float) -> tuple[float, float]:
+             lookahead_m: float, flow: tuple[int, ...] = (),
+             tolerance_m: float = 0.0) -> tuple[float, float]:
         """The agent's answer to the event just reported: the base follows it from this
         reading on; the command to send now."""
-        self.base.follow(route_id, waypoints, self.tick, wake_ticks, append, lookahead_m)
+        self.base.follow(route_id, waypoints, self.tick, wake_ticks, append, lookahead_m,
+                         flow, tolerance_m)
         if self.odom is None or self.pose is None:
             return 0.0, 0.0
         x, y, theta = self.pose

@@ -94,14 +94,15 @@ class PolicyInProcess:
 
 def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, float, float]],
               seed: int = 0, max_sim_s: float = 36_000.0, rule: Rule = Rule.ZIGZAG,
-              method: Method = Method.GEODESIC) -> FleetResult:
+              method: Method = Method.GEODESIC, edge_pass: bool = True) -> FleetResult:
     """Cover the world's floor with the simulator's robots; stop when done or at max_sim_s.
 
-    Once every cell is covered the floor the paths missed is handed out as visit points
-    (``fleet.core.completion``), and the run ends when they are done."""
+    Once every cell is covered the floor the paths missed is handed out as edge-pass
+    pieces (unless not ``edge_pass``) and visit points
+    (``fleet.coordinator.completion_book``), and the run ends when they are done."""
     t0 = time.perf_counter()
     robots = sorted(starts)
-    policy = CoordinatorPolicy(world, robots, starts, method, max_sim_s)
+    policy = CoordinatorPolicy(world, robots, starts, method, max_sim_s, edge_pass)
     brains = {r: AgentBrain(world, r, rank=i, rule=rule) for i, r in enumerate(robots)}
     for r, brain in brains.items():
         brain.assign(policy.book.cells_of(r), policy.book.revision)

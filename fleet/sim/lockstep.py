@@ -178,7 +178,8 @@ class FleetStepper:
         self.seen[r] = max(self.seen[r], route.seq)
         base = self.bases[r]
         base.follow(route.route_id, np.array(route.waypoints, dtype=float), self.tick,
-                    route.wake_ticks, route.append, route.lookahead_m)
+                    route.wake_ticks, route.append, route.lookahead_m, tuple(route.flow),
+                    route.tolerance_m)
         if now:
             st = self.states[r]
             self.commands[r], kind = base.control(self.tick, st.x, st.y, st.theta, st.v,
