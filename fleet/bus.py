@@ -168,8 +168,9 @@ class RouteMsg(Message, tag="route"):
 
 class IntentMsg(Message, tag="intent"):
     """What an agent decided at event ``seq`` (tick ``tick``): the cell it stands on,
-    the cells it heads for, its mode, its pending completion points, where it is [m],
-    and the cells it newly covered."""
+    the cells it heads for, its mode, its pending completion points (as of the
+    coordinator's hand-out ``points_seen``), where it is [m], and the cells it newly
+    covered."""
 
     robot: RobotId
     seq: Count
@@ -178,6 +179,7 @@ class IntentMsg(Message, tag="intent"):
     next: Cells = []
     mode: Text = "moving"
     visits: Count = 0
+    points_seen: Count = 0
     x: Finite = 0.0
     y: Finite = 0.0
     covered: Cells = []
@@ -202,10 +204,12 @@ class AckMsg(Message, tag="ack"):
     """The coordinator has acted on the batch of tick ``tick``: new regions
     (``assignments``, revision ``revision``), new completion points (``visits``), lost
     robots' bodies (x, y) [m], robots that take part again (``rejoined``: their bodies
-    are robots again); ``end`` non-empty ends the run (the reason)."""
+    are robots again); ``end`` non-empty ends the run (the reason).  ``points`` counts
+    the hand-outs of completion points so far: agents echo the last they applied."""
 
     tick: Count
     revision: Count = 0
+    points: Count = 0
     assignments: Annotated[dict[RobotId, Cells], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     visits: Annotated[dict[RobotId, Annotated[list[VisitPoint],
                                               msgspec.Meta(max_length=MAX_POINTS)]],

@@ -30,6 +30,7 @@ def apply_ack(brain: AgentBrain, ack: AckMsg) -> None:
         brain.assign(ack.assignments[brain.robot], ack.revision)
     if brain.robot in ack.visits:
         brain.visit(np.array(ack.visits[brain.robot], dtype=float).reshape(-1, 6))
+        brain.points_seen = max(brain.points_seen, ack.points)
     for other, (x, y) in ack.lost.items():
         brain.lost_peer(other, x, y)
     for other in ack.rejoined:
@@ -51,7 +52,8 @@ def respond(brain: AgentBrain, event: EventMsg) -> tuple[IntentMsg, RouteMsg]:
     intent = IntentMsg(robot=brain.robot, seq=event.seq, tick=event.tick,
                        cell=max(brain.state.cell, 0),
                        next=[brain.heading_to] if brain.heading_to >= 0 else [],
-                       mode=str(brain.mode), visits=len(brain.visits), x=event.x, y=event.y,
+                       mode=str(brain.mode), visits=len(brain.visits),
+                       points_seen=brain.points_seen, x=event.x, y=event.y,
                        covered=decision.covered)
     return intent, route
 

@@ -143,6 +143,7 @@ class AgentBrain:
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
         self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
         self.chain: list[np.ndarray] = []  # the edge-pass points of the route out
+        self.points_seen = 0  # the coordinator's last hand-out of points applied
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
         self.resume_at = (np.nan, np.nan)  # where the robot stood at that visit [m]
         self.pending_resume: tuple[int, int] | None = None

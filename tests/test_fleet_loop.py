@@ -367,3 +367,28 @@ def test_the_edge_pass_sweeps_the_wall_band_the_lanes_leave(small_world):
         figures[edge] = (fine.coverage_pct, len(sim.collisions))
     assert figures[True][0] >= 97.5 and figures[True][1] == 0, figures
     assert figures[True][0] >= figures[False][0] + 2.0, figures
+
+
+def test_idle_intents_end_the_run_only_once_they_know_of_the_points(small_world):
+    """An agent whose clock runs ahead of the simulator's (ROS 2 robots on the wall
+    clock) sends idle intents stamped after the hand-out of the completion points but
+    written before it heard of them: they end nothing (they once ended a real-robot run
+    "complete" a second after the points went out, at 92 % of the floor); the same
+    intents that echo the hand-out do."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    rows = {r: [[1.0, *starts[r][:2], 0.0]] for r in robots}
+    policy.on_batch(TrajectoryMsg(tick=20, rows=rows))
+    policy.book.merge(list(range(world.n_cells)))
+    ack = policy.on_batch(TrajectoryMsg(tick=40, rows=rows))
+    assert ack.points == 1 and ack.visits and ack.end == ""
+    for seen in (0, ack.points):
+        for r in robots:
+            policy.on_intent(IntentMsg(robot=r, seq=seen + 2, tick=10_000 + seen, cell=-1,
+                                       mode="idle", x=starts[r][0], y=starts[r][1],
+                                       visits=0, points_seen=seen))
+        policy.visits.done[:] = True  # say every point was reached
+        end = policy.on_batch(TrajectoryMsg(tick=60 + 20 * seen, rows=rows)).end
+        assert end == ("complete" if seen else ""), (seen, end)

@@ -69,12 +69,18 @@ def check_recording(path: Path, robots: list[str], coverage_pct: float, tol: flo
     return contents
 
 
-def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP) -> FleetScenario:
+def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP,
+                 edge_pass: bool = False) -> FleetScenario:
+    """A scenario for ``k`` robots spread over the map.  The runtime and fault tests
+    complete the floor with lone points (``edge_pass`` False: their completion takes
+    half the time); the edge pass through the bus is checked by
+    ``test_fleet_up_and_the_in_process_loop_give_the_same_run`` and the default
+    ``fleet up`` run."""
     occ = load_map(map_path)
     world = build_world(occ, RobotSpec(0.15), "center")
     poses = spread_start_poses(world, k)
     return FleetScenario(fleet=f"t{os.getpid()}x{time.monotonic_ns() % 10**6}",
-                         map=str(map_path), out=str(out),
+                         map=str(map_path), out=str(out), edge_pass=edge_pass,
                          robots={f"robot_{i + 1}": RobotStart(start=p)
                                  for i, p in enumerate(poses)})
 
@@ -470,7 +476,7 @@ def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, 
     """One loop, one policy: through the bus (one process per part) and in one process,
     the same scenario gives the same trajectories and makespan, to the tick."""
     out = tmp_path / "run"
-    scenario = scenario_for(out, k=k, map_path=map_path)
+    scenario = scenario_for(out, k=k, map_path=map_path, edge_pass=True)
     run_to_end(scenario, out)
     record = json.loads((out / "run.json").read_text())
     bus_rows = read_csv(out / "trajectories.csv")
@@ -479,7 +485,7 @@ def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, 
     world = build_world(occ, scenario.robot, scenario.start(scenario.robot_ids[0])[:2])
     starts = {r: scenario.start(r) for r in scenario.robot_ids}
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in starts}, SimConfig())
-    result = run_fleet(world, sim, starts, seed=scenario.seed)
+    result = run_fleet(world, sim, starts, seed=scenario.seed, edge_pass=scenario.edge_pass)
     assert result.completed and record["completed"]
     assert record["metrics"]["makespan_s"] == pytest.approx(result.makespan_s, abs=1e-6)
     for r in starts:

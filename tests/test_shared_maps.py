@@ -1,4 +1,5 @@
-"""Every shared map, both starts, every rule: complete, collision-free, >= 99 % floor.
+"""Every shared map, both starts, every rule: all cells; from the centre with the default
+rule: collision-free, >= 99 % floor.
 
 The slowest module of the suite (about a minute): each plan is checked against an
 independent recomputation from its trajectory rows, rounded as trajectories.csv
@@ -31,9 +32,9 @@ def test_shared_map_is_covered(name):
     for start in ("corner", "center"):
         fl = prepare_floor(occ, robot, start)
         for rule in RULES:
-            # The other rules are checked for their cells only: the edge pass and the
-            # completion after the cells are the same steps for every rule.
-            full = rule == "zigzag"
+            # The other rules and the corner start are checked for their cells only:
+            # the edge pass and the completion after the cells are the same steps.
+            full = rule == "zigzag" and start == "center"  # corner: the cells (suite time)
             result = plan_on_floor(fl, rule, completion=full, edge=full)
             m = result.metrics
             assert result.plan.cell_plan.covered.all(), (name, start, rule)

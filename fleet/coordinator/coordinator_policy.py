@@ -71,10 +71,9 @@ class CoordinatorPolicy:
         self.last_rebalance = -np.inf
         self.progress_mark = (0, 0.0)
         self.repartitions = 0
-        # Acks take effect one batch later (fleet.sim.lockstep): intents from the tick of
-        # the batch after the latest points were handed out know of them.
-        self.points_sent: int | None = None  # batch tick of the latest hand-out
-        self.points_known_from: int | None = None
+        # Agents echo the count of hand-outs of completion points they applied
+        # (IntentMsg.points_seen): only intents that know of the latest one count.
+        self.points_handed = 0
         self.book.partition({r: self.world.cell_of(*self.starts[r][:2]) for r in self.robots})
 
     # -- what the coordinator hears ---------------------------------------------------
@@ -141,8 +140,6 @@ class CoordinatorPolicy:
     # -- one decision step ------------------------------------------------------------
     def on_batch(self, batch: TrajectoryMsg) -> AckMsg:
         """Take a trajectory batch; the ack takes effect at the next batch boundary."""
-        if self.points_sent is not None and self.points_known_from is None:
-            self.points_known_from = batch.tick
         for r, rows in batch.rows.items():
             if r in self.rows and rows:
                 self.rows[r].extend(tuple(row) for row in rows)
@@ -164,13 +161,12 @@ class CoordinatorPolicy:
             self.log.append(f"t={self.t:.1f} rebalanced for {', '.join(idle)}")
         # Out of points is what a robot says after it heard of its points: an intent from
         # before (its agent died, or it is slow) says nothing about them.
-        informed = [r for r in idle if self.points_known_from is not None
-                    and self.intents[r].tick >= self.points_known_from]
+        informed = [r for r in idle if self.informed(r)]
         if informed and cooled and self.completing_t is not None and \
                 self.visits.reshare_if_idle(self.world, self.here(), informed):  # (3)
             self.last_rebalance = self.t
             ack.visits = self.visit_points()
-            self._points_sent(batch.tick)
+            self._points_sent()
             self.log.append(f"t={self.t:.1f} completion points re-shared for "
                             f"{', '.join(informed)}")
         if self.book.complete and self.completing_t is None:
@@ -179,16 +175,24 @@ class CoordinatorPolicy:
             self.visits = completion_book(self.world, self.rows, alive,
                                           tuple(self.bodies.values()), self.edge_pass)
             ack.visits = self.visit_points()
-            self._points_sent(batch.tick)
+            self._points_sent()
             edge = int((self.visits.points[:, 4] >= 0).sum())
             self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
                             f"completion points ({edge} on the edge pass)")
         ack.revision = self.book.revision
+        ack.points = self.points_handed
         ack.end = self._end(alive)  # (4)
         return ack
 
-    def _points_sent(self, tick: int) -> None:
-        self.points_sent, self.points_known_from = tick, None
+    def _points_sent(self) -> None:
+        self.points_handed += 1
+
+    def informed(self, robot: str) -> bool:
+        """The robot's last intent came after it applied the last hand-out of points (it
+        echoes the hand-out's count): an intent sent before, in flight or from an agent
+        whose clock runs ahead of the simulator's (ROS 2 robots), says nothing of them."""
+        return self.points_handed > 0 and robot in self.intents and \
+            self.intents[robot].points_seen >= self.points_handed
 
     def _losses(self, lost: list[str], ack: AckMsg) -> None:
         for r in lost:
@@ -209,7 +213,7 @@ class CoordinatorPolicy:
             if self.visits is not None and self.visits.robot_lost(r, self.world, self.here(),
                                                                   self.bodies[r]):
                 ack.visits = self.visit_points()
-                self._points_sent(ack.tick)
+                self._points_sent()
 
     def _returns(self, rejoined: list[str], ack: AckMsg) -> None:
         """Lost robots whose agents are back (a frozen agent woke up, a cut link came
@@ -234,15 +238,14 @@ class CoordinatorPolicy:
             if self.visits is not None and self.visits.reshare_if_idle(self.world,
                                                                          self.here(), [r]):
                 ack.visits = self.visit_points()
-                self._points_sent(ack.tick)
+                self._points_sent()
 
     def _end(self, alive: list[str]) -> str:
         if not alive:
             return "every robot lost"
-        if self.completing_t is not None and self.points_known_from is not None and all(
-                r in self.intents and self.intents[r].tick >= self.points_known_from
-                and self.intents[r].visits == 0 and self.intents[r].mode in QUIET_MODES
-                for r in alive):
+        if self.completing_t is not None and all(
+                self.informed(r) and self.intents[r].visits == 0
+                and self.intents[r].mode in QUIET_MODES for r in alive):
             return "complete"
         covered = int(self.book.covered.sum())
         if covered != self.progress_mark[0]:
