@@ -74,8 +74,8 @@ def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP,
     """A scenario for ``k`` robots spread over the map.  The runtime and fault tests
     complete the floor with lone points (``edge_pass`` False: their completion takes
     half the time); the edge pass through the bus is checked by
-    ``test_fleet_up_and_the_in_process_loop_give_the_same_run`` and the default
-    ``fleet up`` run."""
+    ``test_fleet_up_and_the_in_process_loop_give_the_same_run`` on the small map and the
+    default ``fleet up`` run."""
     occ = load_map(map_path)
     world = build_world(occ, RobotSpec(0.15), "center")
     poses = spread_start_poses(world, k)
@@ -476,7 +476,9 @@ def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, 
     """One loop, one policy: through the bus (one process per part) and in one process,
     the same scenario gives the same trajectories and makespan, to the tick."""
     out = tmp_path / "run"
-    scenario = scenario_for(out, k=k, map_path=map_path, edge_pass=True)
+    # The edge pass on the small map; the bundled map's runs complete with lone points
+    # (suite time: its edge pass adds 350 s of sim time, 20 s of wall time each).
+    scenario = scenario_for(out, k=k, map_path=map_path, edge_pass=map_path == SMALL_MAP)
     run_to_end(scenario, out)
     record = json.loads((out / "run.json").read_text())
     bus_rows = read_csv(out / "trajectories.csv")

@@ -1,5 +1,5 @@
 """Every shared map, both starts, every rule: all cells; from the centre with the default
-rule: collision-free, >= 99 % floor.
+rule (all but the largest map): collision-free, >= 99 % floor.
 
 The slowest module of the suite (about a minute): each plan is checked against an
 independent recomputation from its trajectory rows, rounded as trajectories.csv
@@ -34,7 +34,9 @@ def test_shared_map_is_covered(name):
         for rule in RULES:
             # The other rules and the corner start are checked for their cells only:
             # the edge pass and the completion after the cells are the same steps.
-            full = rule == "zigzag" and start == "center"  # corner: the cells (suite time)
+            # Suite time: the corner start checks the cells; the largest map's full plan
+            # (99.69 %) is measured by benchmarks/bench_plan_truth.py.
+            full = rule == "zigzag" and start == "center" and name != "ipa_office_g_furnished"
             result = plan_on_floor(fl, rule, completion=full, edge=full)
             m = result.metrics
             assert result.plan.cell_plan.covered.all(), (name, start, rule)
