@@ -309,8 +309,8 @@ class AgentBrain:
         b = np.array([float(b_r), float(b_c)])
         # An edge-pass point lies closer to the wall than planning allows: the leg that
         # ends on it is checked with the edge pass's radius.
-        last_px = self.world.edge_radius_px if len(goal) > 4 and goal[4] >= 0 \
-            else fl.clear_radius_px
+        edge = len(goal) > 4 and goal[4] >= 0
+        last_px = self.world.edge_radius_px if edge else fl.clear_radius_px
         if segment_is_clear(blocked_padded, a[0], a[1], b[0], b[1], last_px):
             self.pending_resume = (int(goal[2]), int(goal[3]))
             return goal[None, :2]
@@ -333,7 +333,7 @@ class AgentBrain:
             return None
         # The first leg, from where the robot stands (within the controller's few
         # millimetres of a checked point) to a pixel it came from, is not re-checked.
-        if last_px == fl.clear_radius_px:
+        if not edge:
             rest = np.concatenate([np.array(pixels, dtype=float) + 0.5, b[None]])
             rest = shortcut_polyline(blocked_padded, rest, fl.clear_radius_px)
             if not polyline_is_clear(blocked_padded, rest, fl.clear_radius_px):

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import ndimage
-from shapely import Polygon, box, unary_union
+from shapely import Polygon, box, contains_xy, unary_union
 
 from fleet.core.coverage_grid import CoverageGrid
 from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
@@ -80,8 +80,6 @@ def boundary_rings(occ: OccupancyMap, reachable: np.ndarray, scale: int, radius_
 
 
 def _holds_any(part: Polygon, samples: np.ndarray) -> bool:
-    from shapely import contains_xy
-
     minx, miny, maxx, maxy = part.bounds
     near = samples[(samples[:, 0] >= minx) & (samples[:, 0] <= maxx)
                    & (samples[:, 1] >= miny) & (samples[:, 1] <= maxy)]
@@ -246,6 +244,20 @@ def cells_swept(grid: CoverageGrid, floor: np.ndarray, swept: np.ndarray, scale:
 
 
 
+def _sweeping_missed(runs: list[np.ndarray], missed: np.ndarray, scale: int,
+                     cover_radius_px: float) -> list[np.ndarray]:
+    """Per run [lattice px]: the indices of its vertices within the coverage radius of a
+    missed pixel (map mask ``missed``; to the pixel's far corner)."""
+    near = ndimage.distance_transform_edt(~missed)
+    h, w = missed.shape
+    out = []
+    for run in runs:
+        rows = np.clip((run[:, 0] / scale).astype(np.int64), 0, h - 1)
+        cols = np.clip((run[:, 1] / scale).astype(np.int64), 0, w - 1)
+        out.append(np.flatnonzero(near[rows, cols] <= cover_radius_px + 0.71))
+    return out
+
+
 def needed_runs(runs: list[np.ndarray], missed: np.ndarray, scale: int,
                 cover_radius_px: float) -> list[np.ndarray]:
     """The runs [lattice px] that sweep some floor still ``missed`` (map mask), whole:
@@ -253,15 +265,8 @@ def needed_runs(runs: list[np.ndarray], missed: np.ndarray, scale: int,
     than it saves (bundled map: 709 -> 804 m of path)."""
     if not missed.any():
         return []
-    near = ndimage.distance_transform_edt(~missed)
-    h, w = missed.shape
-    out = []
-    for run in runs:
-        rows = np.clip((run[:, 0] / scale).astype(np.int64), 0, h - 1)
-        cols = np.clip((run[:, 1] / scale).astype(np.int64), 0, w - 1)
-        if (near[rows, cols] <= cover_radius_px + 0.71).any():  # to the pixel's far corner
-            out.append(run)
-    return out
+    hits = _sweeping_missed(runs, missed, scale, cover_radius_px)
+    return [run for run, idx in zip(runs, hits, strict=True) if len(idx)]
 
 
 def needed_pieces(runs: list[np.ndarray], missed: np.ndarray, scale: int,
@@ -273,13 +278,9 @@ def needed_pieces(runs: list[np.ndarray], missed: np.ndarray, scale: int,
     of the band already; a closed ring needed all round comes back whole."""
     if not missed.any():
         return []
-    near = ndimage.distance_transform_edt(~missed)
-    h, w = missed.shape
     out: list[np.ndarray] = []
-    for run in runs:
-        rows = np.clip((run[:, 0] / scale).astype(np.int64), 0, h - 1)
-        cols = np.clip((run[:, 1] / scale).astype(np.int64), 0, w - 1)
-        idx = np.flatnonzero(near[rows, cols] <= cover_radius_px + 0.71)
+    for run, idx in zip(runs, _sweeping_missed(runs, missed, scale, cover_radius_px),
+                        strict=True):
         if not len(idx):
             continue
         along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(run, axis=0).T))]
