@@ -45,6 +45,9 @@ from robot_agent.planner import (
 )
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
+BLOCKED_AVOID_M = 0.7  # pending points this close to a robot held up are avoided a while [m]
+HELD_BY_M = 1.0  # peers whose cells are this close to a robot held up are routed round [m]
+HELD_TRIES = 8  # pending points tried for a route round them
 LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
 # A completion route's stops are reached this closely: leaving a stop from farther back
 # cuts the next leg towards the wall (2 cm, the base's own tolerance, cut 5 mm into an
@@ -133,6 +136,7 @@ class AgentBrain:
         self.peers: dict[str, PeerView] = {}
         self.bodies: dict[str, np.ndarray] = {}  # lost robots: the cells their body blocks
         self.body_xy: dict[str, tuple[float, float]] = {}  # and where they stand [m]
+        self.held_by: dict[int, int] = {}  # cells of peers that held a route up -> ticks
         # (blocked_padded, reachable) of the lattice, lost bodies included: what routes
         # to visit points are planned and checked on.
         fl = self.world.floor
@@ -221,6 +225,10 @@ class AgentBrain:
             free = [int(i) for i in order if int(cells[i]) not in blocked]
             if not free:
                 return None  # every pending point is near a peer: wait
+            if self.held_by:
+                routed = self._visit_around_peers(here, free, blocked)
+                if routed is not None:
+                    return routed
             goal = self.visits.pop(free[0])
             self.tried.append(goal[:2].copy())
             # Around lost bodies first; a robot standing closer to a body than that
@@ -231,6 +239,24 @@ class AgentBrain:
             if route is not None:
                 return self._chain_on(goal, route, blocked)
             self.given_up[GiveUp.NO_ROUTE] += 1
+        return None
+
+    def _visit_around_peers(self, here: np.ndarray, free: list[int], blocked: set[int]
+                            ) -> np.ndarray | None:
+        """A route [m] to the nearest of the first HELD_TRIES pending points (indices
+        ``free``, nearest first) that keeps clear of the peers that held this robot up
+        (``held_by``: routed round as standing bodies at their cells' anchors), or None.
+        Two robots facing each other in a passage otherwise re-route into each other."""
+        bodies = list(self.body_xy.values()) + [
+            tuple(float(v) for v in self.world.anchor_xy(c)) for c in self.held_by]
+        around = self.world.lattice_with_bodies(bodies)
+        for i in free[:HELD_TRIES]:
+            goal = self.visits[i]
+            route = self._route_to(here, goal, around)
+            if route is not None:
+                self.visits.pop(i)
+                self.tried.append(goal[:2].copy())
+                return self._chain_on(goal, route, blocked)
         return None
 
     def _chain_on(self, goal: np.ndarray, route: np.ndarray, blocked: set[int]) -> np.ndarray:
@@ -268,16 +294,18 @@ class AgentBrain:
 
     def _flow_of(self, points: np.ndarray) -> tuple[int, ...]:
         """Indices of the route's waypoints [m] the base may drive through: small turns
-        whose corner cut keeps the footprint clear by the edge pass's margin
+        on legs whose curves keep the footprint clear by the edge pass's margin
         (``fleet.core.cornering``)."""
         if len(points) < 3:
             return ()
         fl = self.world.floor
-        r, c = fl.lattice.world_to_pixel(points[:, 0], points[:, 1])
-        marks = flow_vertices(np.column_stack([r, c]), self.lattice[0],
-                              self.world.edge_radius_px, fl.lattice.resolution_m,
-                              self.limits, STRAIGHT_RAD)
+        marks = flow_vertices(points, self._to_px, self.lattice[0], self.world.edge_radius_px,
+                              fl.lattice.resolution_m, self.limits, STRAIGHT_RAD)
         return tuple(int(k) for k in np.nonzero(marks)[0])
+
+    def _to_px(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) points [m] as lattice pixels (row, col)."""
+        return np.column_stack(self.world.floor.lattice.world_to_pixel(xy[:, 0], xy[:, 1]))
 
     def _give_back(self, x: float, y: float) -> None:
         """A route along an edge-pass run given up at (x, y) [m]: its points after the one
@@ -487,6 +515,7 @@ class AgentBrain:
         elapsed = max(tick - self.last_tick, 0)
         self.last_tick = tick
         self.avoid = {c: t - elapsed for c, t in self.avoid.items() if t > elapsed}
+        self.held_by = {c: t - elapsed for c, t in self.held_by.items() if t > elapsed}
         if self.mode == Mode.WAITING:
             self.waited += elapsed
         newly: list[int] = []
@@ -497,6 +526,8 @@ class AgentBrain:
             self.early = False
             if self.target < 0:
                 self._give_back(x, y)
+                if event == EventKind.BLOCKED:
+                    self._avoid_near(x, y)
             self._abandon_move()
             # Given up on the way, off the visit point it stood at: routes no longer start
             # from that point's origin (one that did drove into a wall from where the
@@ -535,6 +566,12 @@ class AgentBrain:
                 self.mode = Mode.LOST
                 return self._hold(0, newly)
             newly += self._cover(self.state.cell)
+        if self.visits or self.chain:
+            # Completing: the cell it stands on now, which its intents tell the peers
+            # (their routes keep off it); the cell it last arrived at is far behind.
+            here = self.world.cell_of(x, y)
+            if here >= 0:
+                self.state.cell = here
         return self._next(x, y, newly)
 
     def _near_end(self, x: float, y: float, seq: int) -> Decision:
@@ -649,6 +686,23 @@ class AgentBrain:
         lead = here_px + (goal_px - here_px) * min(LEAVE_PX / max(gap, 1e-9), 1.0)
         return bool(segment_is_clear(blocked_padded, lead[0], lead[1], goal_px[0], goal_px[1],
                                      true_px))
+
+    def _avoid_near(self, x: float, y: float) -> None:
+        """A completion route held up by a body: the cells of the pending points within
+        BLOCKED_AVOID_M are avoided a while.  The nearest pending point is often beyond
+        the body (the next on the same wall), and two robots facing each other at the
+        end of their runs re-routed into each other every few seconds for hours
+        (freiburg079, 3 robots, routes driven as curves)."""
+        if not self.visits:
+            return
+        points = np.array([p[:2] for p in self.visits])
+        near = np.hypot(*(points - [x, y]).T) < BLOCKED_AVOID_M
+        for cell in set(self.world.cells_of(points[near]).tolist()) - {-1}:
+            self.avoid[int(cell)] = 10 * self.stuck_ticks
+        for p in self.peers.values():
+            if p.cell >= 0 and float(np.hypot(*(self.world.anchor_xy(p.cell) - [x, y]))) < \
+                    HELD_BY_M:
+                self.held_by[p.cell] = 10 * self.stuck_ticks
 
     def _abandon_move(self) -> None:
         """The base gave the move up (e.g. a body in the way): avoid its cell a while."""

@@ -15,7 +15,7 @@ from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
-from robot_agent.brain import VISIT_TOLERANCE_M, AgentBrain
+from robot_agent.brain import BLOCKED_AVOID_M, VISIT_TOLERANCE_M, AgentBrain
 
 
 @pytest.fixture(scope="module")
@@ -170,3 +170,11 @@ def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
     brain.decide(EventKind.BLOCKED, 10, float(run[half, 0]), float(run[half, 1]), 2, 1)
     again = sorted(int(p[5]) for p in [*brain.visits, *brain.chain] if p[4] == run[0, 4])
     assert again == list(range(half + 1, len(run)))
+    # Held up by a body: its intents say the cell it stands on (its peers' routes keep
+    # off it), and the cells of the points just ahead are left a while.
+    x, y = float(run[half, 0]), float(run[half, 1])
+    here = world.cell_of(x, y)
+    assert here < 0 or brain.state.cell == here
+    ahead = {world.cell_of(float(p[0]), float(p[1])) for p in run[half + 1:]
+             if np.hypot(p[0] - x, p[1] - y) < BLOCKED_AVOID_M} - {-1}
+    assert ahead and ahead <= set(brain.avoid)

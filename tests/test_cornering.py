@@ -1,5 +1,5 @@
-"""Turns driven through: corner speeds, the cut the robot makes, the chord check, and the
-offline timing against the simulated robot base."""
+"""Turns driven through as curves: the curve and its speed profile, the robot tracking
+it, the check against the map, and the offline timing against the simulated robot base."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import pytest
 from conftest import write_map
 
 from fleet.core.cornering import (
+    ANGULAR_SHARE,
     CORNER_CUT_M,
     FLOW_MAX_RAD,
-    corner_speed,
+    TURN_SHARE,
     flow_vertices,
+    leg_curve,
     turn_angles,
 )
 from fleet.core.footprint import blocked_with_border
@@ -43,17 +45,19 @@ def arc(n: int, turn: float, step_m: float, start=(1.0, 1.0)) -> np.ndarray:
     return np.array(pts)
 
 
-def drive(room, route: np.ndarray, flow: tuple[int, ...]):
-    """Rows (t, x, y, theta, v) of one robot base driving ``route`` from its start."""
+def drive(room, route: np.ndarray, flow: tuple[int, ...], tolerance_m: float = 0.0):
+    """Rows (t, x, y, theta, v, on a curve) of one robot base driving ``route`` from its
+    start."""
     sim = Simulator(room, {"a": SimRobot()}, SimConfig())
     d = route[1] - route[0]
     states = sim.reset(0, {"a": (route[0, 0], route[0, 1], math.atan2(d[1], d[0]))})
     base = RobotBase()
-    base.follow(1, route[1:], 0, flow=tuple(k - 1 for k in flow))
+    base.follow(1, route[1:], 0, flow=tuple(k - 1 for k in flow), tolerance_m=tolerance_m)
     rows = []
     for tick in range(20_000):
         st = states["a"]
-        rows.append((st.t, st.x, st.y, st.theta, st.v))
+        rows.append((st.t, st.x, st.y, st.theta, st.v,
+                     base.follower is not None and base.follower.on_curve))
         command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
                                      st.collisions, st.nearest)
         if kind is not None:
@@ -64,70 +68,94 @@ def drive(room, route: np.ndarray, flow: tuple[int, ...]):
     return np.array(rows)
 
 
-def deviation(rows: np.ndarray, route: np.ndarray) -> np.ndarray:
-    """Each row's distance [m] from the route polyline."""
+def deviation(xy: np.ndarray, route: np.ndarray) -> np.ndarray:
+    """Each point's distance [m] from the polyline ``route``."""
     return np.array([min(math.sqrt(_point_segment_dist2(x, y, *route[k], *route[k + 1]))
-                         for k in range(len(route) - 1)) for x, y in rows[:, 1:3]])
+                         for k in range(len(route) - 1)) for x, y in xy])
 
 
-def test_corner_speeds_fall_with_the_turn_and_stop_beyond_the_flow_limit():
+def test_a_curve_rounds_the_marked_turns_within_the_limits():
     lim = DriveLimits()
-    speeds = [corner_speed(t, 1.0, 1.0, lim) for t in (0.05, 0.1, 0.2, 0.4, 0.6)]
-    assert speeds[0] == lim.max_speed_mps
-    assert all(a >= b for a, b in itertools.pairwise(speeds)) and speeds[-1] > 0
-    assert corner_speed(FLOW_MAX_RAD + 0.01, 1.0, 1.0, lim) == 0.0
-    assert corner_speed(math.pi / 2, 1.0, 1.0, lim) == 0.0  # a lane's quarter turn stops
-    # Short segments: the turn window fits in a quarter of each; a few centimetres stop.
-    lag = math.sqrt(0.2 / lim.max_angular_accel_rps2)
-    assert corner_speed(0.2, 0.12, 1.0, lim) == pytest.approx(0.03 / lag)
-    assert corner_speed(0.2, 0.04, 1.0, lim) == 0.0
+    route = arc(12, 0.2, 0.05)  # a 0.24 m radius arc of 5 cm segments
+    curve = leg_curve(route, np.ones(len(route), dtype=bool), lim)
+    # From the first vertex along the first segment to the last along the last.
+    assert np.allclose(curve.xy[0], route[0]) and np.allclose(curve.xy[-1], route[-1])
+    assert curve.theta[0] == pytest.approx(0.0, abs=1e-4)
+    assert curve.theta[-1] == pytest.approx(11 * 0.2, abs=1e-4)
+    # Within the fillets' cut of the polygon; on the arc's middle, the arc's curvature.
+    assert deviation(curve.xy, route).max() <= CORNER_CUT_M + 1e-4
+    radius = 0.05 / (2 * math.sin(0.1))
+    middle = (curve.s > 0.2) & (curve.s < curve.s[-1] - 0.2)
+    assert np.allclose(curve.kappa[middle], 1 / radius, rtol=0.02)
+    # The speed profile: stops at both ends, the turn rate and its changes in bounds.
+    v, k = curve.speed, curve.kappa
+    assert v[0] == 0.0 and v[-1] == 0.0 and v.max() <= lim.max_speed_mps
+    assert np.all(v * np.abs(k) <= TURN_SHARE * lim.max_turn_rate_rps + 1e-9)
+    dk = np.abs(np.gradient(k, curve.s))
+    assert np.all(v ** 2 * dk <= ANGULAR_SHARE * lim.max_angular_accel_rps2 + 1e-9)
+    assert v[middle].min() > 0.15  # driven round, not crept
+    # A closed ring (a pillar's edge pass, 2 pi of turns) is a leg like any other: the
+    # curve keeps to it both ways.
+    ring = arc(40, 2 * math.pi / 40, 0.04)
+    assert np.allclose(ring[0], ring[-1])
+    curve = leg_curve(ring, np.ones(len(ring), dtype=bool), lim)
+    assert deviation(curve.xy, ring).max() <= CORNER_CUT_M
+    assert deviation(ring, curve.xy).max() <= CORNER_CUT_M
 
 
-@pytest.mark.parametrize("turn", [0.1, 0.3, 0.5])
-def test_a_robot_drives_through_marked_turns_within_the_corner_cut(room, turn):
-    route = arc(8, turn, 0.3)
+@pytest.mark.parametrize(("n", "turn", "step"), [(8, 0.1, 0.3), (8, 0.3, 0.3), (8, 0.5, 0.3),
+                                                (12, 0.2, 0.05), (16, -0.35, 0.04)])
+def test_a_robot_drives_marked_turns_as_one_curve(room, n, turn, step):
+    route = arc(n, turn, step)
     inner = tuple(range(1, len(route) - 1))
-    flowing = drive(room, route, inner)
-    stopping = drive(room, route, ())
-    # Never stops between its first waypoint (the route's first leg starts wherever the
-    # robot stands: a stop) and its end, and is faster than stopping.
-    first = np.argmax(np.hypot(*(flowing[:, 1:3] - route[1]).T) < 0.03)
-    t0 = flowing[first, 0] + 1.0
-    moving = flowing[(flowing[:, 0] > t0) & (flowing[:, 0] < flowing[-1, 0] - 1.0)]
+    flowing = drive(room, route, inner, tolerance_m=0.003)
+    stopping = drive(room, route, (), tolerance_m=0.003)
+    # From its first waypoint (reached from wherever the robot stands: a stop) to the
+    # end, one curve: it never stops, keeps within 1.5 mm of the curve and is faster.
+    on = flowing[flowing[:, 5] > 0]
+    assert len(on) and on[:, 0].max() >= flowing[-1, 0] - 0.5
+    moving = on[(on[:, 0] > on[0, 0] + 1.0) & (on[:, 0] < on[-1, 0] - 1.0)]
     assert moving[:, 4].min() > 0.02
-    assert flowing[-1, 0] < stopping[-1, 0]
-    # Off the path by at most the cut (the controller's few mm of heading error besides).
-    assert deviation(flowing, route).max() <= CORNER_CUT_M + 0.003
-    # The timing `fleet plan` uses agrees with the drive within 8 % (measured: 6, 0.2 and
-    # 7 % for turns of 0.1, 0.3 and 0.5 rad; over whole plans 1-4 %).
+    curve = leg_curve(route[1:], np.ones(len(route) - 1, dtype=bool), DriveLimits())
+    assert deviation(on[:, 1:3], curve.xy).max() <= 0.0015
+    assert np.hypot(*(flowing[-1, 1:3] - route[-1])) <= 0.003
+    assert flowing[-1, 0] < 0.8 * stopping[-1, 0]
+    # The timing `fleet plan` uses agrees with the drive within 8 % (measured: 1-5 %).
     flow = np.zeros(len(route), dtype=bool)
     flow[2:-1] = True  # the base stops at its first waypoint
     timed = timed_trajectory(route, DriveLimits(), flow=flow)
     assert timed[-1, 0] == pytest.approx(flowing[-1, 0], rel=0.08)
 
 
-def test_a_turn_whose_corner_cut_would_touch_a_wall_is_not_driven_through(room):
-    """A route that bends round a wall corner with the footprint just clear of it: the
-    cut of the corner would touch the wall, so the bend is a stop; in the open the same
-    bend may be driven through."""
+def test_a_turn_whose_curve_would_touch_an_obstacle_is_not_driven_through(room):
+    """A bend whose legs keep the footprint 1 mm clear of an obstacle's corner on the
+    inside of the turn: the curve cuts the corner by up to CORNER_CUT_M and would touch,
+    so the bend is a stop; in the open the same bend is driven through."""
     res = room.resolution_m
-    blocked = blocked_with_border(room.free)
     r_px = 0.15 / res + 0.02
-    # In the open: a bend of 0.3 rad.
-    open_route = np.array([[40.0, 20.0], [40.0, 40.0], [40.0 - 20 * math.tan(0.3), 60.0]])
-    marks = flow_vertices(open_route, blocked, r_px, res, DriveLimits(), STRAIGHT_RAD)
-    assert marks.tolist() == [False, True, False]
-    # Round a wall corner: a block above the route; the route comes down from the left,
-    # bends 2 px before the block's lower-left corner and runs on under it 2.5 mm clear,
-    # turning towards the block by 0.3 rad.
+    turn = 0.3
+    b = np.array([1.0, 1.0]) / math.sqrt(2)  # the inside of the turn
+    m = np.array([-1.0, 1.0]) / math.sqrt(2)  # the mean heading
+    u_in = m * math.cos(turn / 2) - b * math.sin(turn / 2)
+    u_out = m * math.cos(turn / 2) + b * math.sin(turn / 2)
+    corner = np.array([40.0, 60.0])  # pixel (40, 60)'s corner nearest to the bend
+    vertex = corner - b * (r_px + 0.02) / math.cos(turn / 2)
+    bend = np.array([vertex - 20 * u_in, vertex, vertex + 20 * u_out])  # [px]
+    assert turn_angles(bend)[1] == pytest.approx(turn)
+    to_px = lambda xy: xy / res  # noqa: E731 (the map frame is the pixels, scaled)
+    args = (res, DriveLimits(), STRAIGHT_RAD)
+    free = blocked_with_border(room.free)
+    assert flow_vertices(bend * res, to_px, free, r_px, *args).tolist() == [False, True, False]
+    sharp = np.array([vertex - 20 * m, vertex, vertex + 20 * (
+        m * math.cos(FLOW_MAX_RAD + 0.05) + b * math.sin(FLOW_MAX_RAD + 0.05))])
+    assert not flow_vertices(sharp * res, to_px, free, r_px, *args).any()  # a stop
     walled = room.classes.copy()
-    walled[2:36, 60:122] = OCCUPIED
+    walled[40, 60] = OCCUPIED
     blocked = blocked_with_border(walled == FREE)
-    vertex = np.array([36.0 + r_px + 0.05, 58.0])
-    bend = np.array([vertex - 20 * np.array([math.sin(0.3), math.cos(0.3)]), vertex,
-                     vertex + np.array([0.0, 20.0])])
-    assert turn_angles(bend)[1] == pytest.approx(0.3)
-    for a, b in itertools.pairwise(bend):  # a valid route: each leg clear
-        assert segment_is_clear(blocked, a[0], a[1], b[0], b[1], r_px)
-    marks = flow_vertices(bend, blocked, r_px, res, DriveLimits(), STRAIGHT_RAD)
-    assert not marks[1]
+    for a, c in itertools.pairwise(bend):  # a valid route: each leg clear
+        assert segment_is_clear(blocked, a[0], a[1], c[0], c[1], r_px)
+    assert not flow_vertices(bend * res, to_px, blocked, r_px, *args)[1]
+    curve = leg_curve(bend * res, np.ones(3, dtype=bool), DriveLimits())
+    px = curve.xy / res
+    assert not all(segment_is_clear(blocked, *px[k], *px[k + 1], r_px)
+                   for k in range(len(px) - 1))

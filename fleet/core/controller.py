@@ -18,10 +18,20 @@ This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
 waypoint and stops on it before it turns.
 
-Waypoints a route marks as driven through (``flow``, checked by whoever made the route:
-``fleet.core.cornering``) are the exception: the robot passes them at their corner
-speed, turning with the in-place turn's rate profile from the corner's window on, and
-stays within the corner's bounded cut.
+Waypoints a route marks as driven through (``flow``, checked by whoever made the route)
+are the exception: a leg from a stop to the next stop whose inner vertices are marked
+is driven as one curve (``fleet.core.cornering``: the vertices rounded off, the
+curvature one the robot can follow, a speed profile within the drive limits), tracked
+with the curve's curvature fed forward and feedback on the lateral and heading errors
+e_y, e_theta:
+
+    omega = v kappa(s + v dt) - k_theta e_theta - k_y v e_y,
+    k_y = 1 / TRACK_LENGTH_M^2,  k_theta = 2 v / TRACK_LENGTH_M + TRACK_HEADING_GAIN
+
+(critically damped at the length scale TRACK_LENGTH_M: e_y'' = v e_theta'
+= -k_theta e_y' - k_y v^2 e_y).  A robot thrown off the curve (held, pushed: e_y or
+e_theta beyond TRACK_ABORT_M, TRACK_ABORT_RAD) stops and goes on point-and-go, waypoint
+by waypoint, to the leg's end.
 """
 
 from __future__ import annotations
@@ -31,10 +41,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.core.cornering import FLOW_MAX_RAD, corner_speed, corner_window_m
+from fleet.core.cornering import Curve, leg_curve
 from fleet.core.kinematics import DriveLimits, wrap_angle
 
-FLOW_ABORT_RAD = FLOW_MAX_RAD + 0.2  # a bearing error this large ends a drive-through
+TRACK_LENGTH_M = 0.05  # the curve tracker's length scale [m]
+TRACK_HEADING_GAIN = 0.5  # heading gain at standstill [1/s]
+TRACK_ABORT_M = 0.02  # a lateral error this large ends the curve [m]
+TRACK_ABORT_RAD = 0.5  # so does a heading error this large [rad]
+TRACK_WINDOW = 40  # samples searched ahead for the robot's place on the curve
+
+
+@dataclass
+class _Run:
+    """A leg being driven as a curve: its first and last waypoint (``first`` -1: the
+    robot's start) and the sample the robot was last nearest to."""
+
+    curve: Curve
+    first: int
+    last: int
+    sample: int = 0
 
 
 @dataclass(frozen=True)
@@ -61,7 +86,8 @@ class ControllerParams:
 @dataclass
 class WaypointFollower:
     """Follows ``waypoints`` (N, 2) [m]; ``index`` is the waypoint being approached.
-    ``flow``: indices of waypoints that may be driven through (see the module);
+    ``flow``: indices of waypoints that may be driven through (see the module; the
+    first waypoint, reached from wherever the robot stands, is always a stop);
     ``tolerance_m`` > 0 replaces the position tolerance (a route along a wall, planned
     a few millimetres clear, has its stops reached that closely)."""
 
@@ -70,36 +96,25 @@ class WaypointFollower:
     index: int = 0
     turning: bool = True
     flow: tuple[int, ...] = ()
-    flowing: float = 0.0  # the corner speed [m/s] of the turn being driven through; 0: none
     tolerance_m: float = 0.0
 
     def __post_init__(self) -> None:
         self.waypoints = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
         self._xy = [(float(a), float(b)) for a, b in self.waypoints]  # fast per-tick reads
-        self._corner: dict[int, tuple[float, float]] = {}  # index -> (speed, turn)
-        self._mark(self.flow)
+        self._marked = {k for k in self.flow if k >= 1}
+        self._starts = {0}  # first waypoints of the route and of each extension: stops
+        self._run: _Run | None = None  # the curve being driven
+        self._next_run: _Run | None = None  # the curve to drive once turned onto it
 
     def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
-        """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``."""
+        """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``.  The
+        old last waypoint stays a stop (a curve being driven ends there)."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         base = len(self._xy)
         self.waypoints = np.vstack([self.waypoints, points])
         self._xy += [(float(a), float(b)) for a, b in points]
-        self._mark(tuple(base + k for k in flow))
-
-    def _mark(self, flow: tuple[int, ...]) -> None:
-        """Corner speeds of the waypoints to drive through (inner ones only: the first
-        one's incoming leg starts wherever the robot stands)."""
-        pts = self._xy
-        for k in flow:
-            if not 1 <= k < len(pts) - 1:
-                continue
-            (ax, ay), (bx, by), (cx, cy) = pts[k - 1], pts[k], pts[k + 1]
-            turn = abs(wrap_angle(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax)))
-            speed = corner_speed(turn, math.hypot(bx - ax, by - ay),
-                                 math.hypot(cx - bx, cy - by), self.params.limits)
-            if speed > 0.0 and turn > self.params.straight_rad:
-                self._corner[k] = (speed, turn)
+        self._marked |= {base + k for k in flow if k >= 1}
+        self._starts.add(base)
 
     @property
     def done(self) -> bool:
@@ -110,10 +125,39 @@ class WaypointFollower:
         """The waypoint being approached [m]."""
         return self._xy[self.index]
 
+    @property
+    def on_curve(self) -> bool:
+        """True while a leg is being driven as a curve."""
+        return self._run is not None
+
+    def _turns_at(self, k: int) -> bool:
+        """Waypoint k (not the first or last) turns by more than straight_rad."""
+        (ax, ay), (bx, by), (cx, cy) = self._xy[k - 1], self._xy[k], self._xy[k + 1]
+        turn = wrap_angle(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax))
+        return abs(turn) > self.params.straight_rad
+
+    def _curve_from(self, first: int) -> _Run | None:
+        """The leg from stop ``first`` to the next stop as a curve, when it has a marked
+        vertex (the legs the route's maker checked: ``fleet.core.cornering.legs``)."""
+        n = len(self._xy)
+        if first not in self._starts and (first in self._marked or not self._turns_at(first)):
+            return None  # not where a leg starts (the robot came off a curve)
+        last = first + 1
+        marked = False
+        while last < n - 1 and last not in self._starts and (
+                last in self._marked or not self._turns_at(last)):
+            marked |= last in self._marked
+            last += 1
+        if not marked:
+            return None
+        pts = self.waypoints[first:last + 1]
+        inner = np.ones(len(pts), dtype=bool)
+        return _Run(leg_curve(pts, inner, self.params.limits), first, last)
+
     def _speed_limit(self, x: float, y: float, v: float) -> float:
         """The largest speed [m/s] from which the robot can still brake to a stop at the
-        next vertex that turns, and to each corner speed before it (at the corner's
-        window), one control period of travel held back for the command's delay."""
+        next vertex that turns, one control period of travel held back for the
+        command's delay."""
         p = self.params
         lim = p.limits
         pts = self._xy
@@ -121,8 +165,6 @@ class WaypointFollower:
         s = math.hypot(tx - x, ty - y)
         heading = math.atan2(ty - y, tx - x)
         reach = lim.max_speed_mps ** 2 / (2 * lim.max_accel_mps2) + lim.max_speed_mps * p.dt_s
-        hold = abs(v) * p.dt_s
-        limit = lim.max_speed_mps
         for k in range(self.index, len(pts)):
             if k + 1 >= len(pts):
                 break  # the route's end: a stop
@@ -133,70 +175,102 @@ class WaypointFollower:
             # Against the run's heading (not segment by segment): small turns do not
             # add up to a drift the robot would drive through.
             if abs(wrap_angle(math.atan2(dy, dx) - heading)) > p.straight_rad:
-                corner = self._corner.get(k)
-                if corner is None:
-                    break  # a stop
-                speed, angle = corner
-                gap = max(s - corner_window_m(angle, speed, lim) - hold, 0.0)
-                limit = min(limit, math.sqrt(speed * speed + 2 * lim.max_accel_mps2 * gap))
-                heading = math.atan2(dy, dx)
+                break  # a stop
             s += length
             if s > reach:
-                return limit
-        return min(limit, math.sqrt(2 * lim.max_accel_mps2 * max(s - hold, 0.0)))
+                return lim.max_speed_mps
+        return min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 *
+                                                max(s - abs(v) * p.dt_s, 0.0)))
+
+    def _track(self, x: float, y: float, theta: float, v: float) -> tuple[float, float] | None:
+        """The command on the curve being driven, or None once it is over (the robot at
+        its end, or thrown off it: then a stop)."""
+        run = self._run
+        c = run.curve
+        p = self.params
+        lim = p.limits
+        lo = run.sample
+        hi = min(lo + TRACK_WINDOW, len(c.s))
+        gap = (c.xy[lo:hi, 0] - x) ** 2 + (c.xy[lo:hi, 1] - y) ** 2
+        j = lo + int(np.argmin(gap))
+        run.sample = j
+        while self.index < run.last and c.vertex_s[self.index - run.first] <= c.s[j]:
+            self.index += 1
+        th = float(c.theta[j])
+        e_y = math.cos(th) * (y - c.xy[j, 1]) - math.sin(th) * (x - c.xy[j, 0])
+        e_th = wrap_angle(theta - th)
+        tolerance = self.tolerance_m if self.tolerance_m > 0 else p.position_tolerance_m
+        ex, ey = self._xy[run.last]
+        if j == len(c.s) - 1 or math.hypot(ex - x, ey - y) <= tolerance:
+            self._run = None
+            self.index = run.last  # reached, or the last few millimetres point-and-go
+            return None
+        if abs(e_y) > TRACK_ABORT_M or abs(e_th) > TRACK_ABORT_RAD:
+            self._run = None
+            self.turning = True
+            return None
+        ahead = float(c.s[j]) + abs(v) * p.dt_s
+        v_ref = float(np.interp(ahead, c.s, c.speed))
+        v_ref = max(v_ref, min(0.02, math.sqrt(2 * lim.max_accel_mps2 *
+                                              max(float(c.s[-1]) - ahead, 0.0))))
+        dv = lim.max_accel_mps2 * p.dt_s
+        v_next = min(max(v_ref, v - dv), v + dv)
+        k_th = 2 * v_next / TRACK_LENGTH_M + TRACK_HEADING_GAIN
+        omega = v_next * float(np.interp(ahead, c.s, c.kappa)) - k_th * e_th - \
+            v_next * e_y / TRACK_LENGTH_M ** 2
+        return v_ref, max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, omega))
 
     def command(self, x: float, y: float, theta: float, v: float = 0.0,
                 omega: float = 0.0) -> tuple[float, float]:
         """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega)."""
         p = self.params
         lim = p.limits
+        if self._run is not None:
+            tracked = self._track(x, y, theta, v)
+            if tracked is not None:
+                return tracked
         tolerance = self.tolerance_m if self.tolerance_m > 0 else p.position_tolerance_m
         while not self.done:
             tx, ty = self._xy[self.index]
-            d = math.hypot(tx - x, ty - y)
-            corner = self._corner.get(self.index)
-            if corner is not None and not self.turning and d <= max(
-                    tolerance, corner_window_m(corner[1], min(abs(v), corner[0]), lim)):
-                self.index += 1  # driven through: turn on the way, at the corner speed
-                self.flowing = corner[0]
-                continue
-            if d <= tolerance:
+            if math.hypot(tx - x, ty - y) <= tolerance:
                 self.index += 1
-                self.flowing = 0.0
+                # A leg that starts here and is driven as a curve is turned onto along
+                # the curve's own first heading (the bearing to the next waypoint from
+                # a few millimetres off the stop is not it).
+                self._next_run = self._curve_from(self.index - 1) \
+                    if self._marked and not self.done else None
                 self.turning = self.done or self._needs_turn(x, y, theta)
                 continue
             break
         if self.done:
             return 0.0, 0.0
-        tx, ty = self._xy[self.index]
-        d = math.hypot(tx - x, ty - y)
-        error = wrap_angle(math.atan2(ty - y, tx - x) - theta)
-        if self.flowing > 0.0:
-            if abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
-                self.flowing = 0.0  # the turn is done: on along the segment
-            elif abs(error) > FLOW_ABORT_RAD:
-                self.flowing, self.turning = 0.0, True  # thrown off (held, pushed): stop
+        error = self._heading_error(x, y, theta)
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
             self.turning = False
-        elif not self.turning and self.flowing == 0.0 and \
-                abs(error) > 3 * p.heading_tolerance_rad:
+        elif not self.turning and abs(error) > 3 * p.heading_tolerance_rad:
             self.turning = True
         rate = min(lim.max_turn_rate_rps,
                    math.sqrt(2 * lim.max_angular_accel_rps2 * max(abs(error) - 0.5 *
                                                                    abs(omega) * p.dt_s, 0.0)))
         if self.turning:
             return 0.0, math.copysign(rate, error)
+        if self._next_run is not None:
+            self._run, self._next_run = self._next_run, None
+            tracked = self._track(x, y, theta, v)
+            if tracked is not None:
+                return tracked
+            error = self._heading_error(x, y, theta)
         speed = self._speed_limit(x, y, v)
-        if self.flowing > 0.0:
-            # The corner speed holds while the turn is under way; its last few
-            # hundredths of a radian leave the path by a fraction of a millimetre.
-            if abs(error) > 3 * p.heading_tolerance_rad:
-                speed = min(speed, self.flowing)
-            return speed, math.copysign(rate, error)
         turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, p.heading_gain * error))
         return speed, turn
 
-    def _needs_turn(self, x: float, y: float, theta: float) -> bool:
+    def _heading_error(self, x: float, y: float, theta: float) -> float:
+        """The heading to turn by [rad]: onto the curve about to be driven, else towards
+        the waypoint being approached."""
+        if self._next_run is not None:
+            return wrap_angle(float(self._next_run.curve.theta[0]) - theta)
         tx, ty = self._xy[self.index]
-        error = wrap_angle(math.atan2(ty - y, tx - x) - theta)
-        return abs(error) > self.params.heading_tolerance_rad
+        return wrap_angle(math.atan2(ty - y, tx - x) - theta)
+
+    def _needs_turn(self, x: float, y: float, theta: float) -> bool:
+        return abs(self._heading_error(x, y, theta)) > self.params.heading_tolerance_rad

@@ -1,92 +1,272 @@
-"""Turns driven through: which vertices of a route the robot may take without stopping,
-and how fast (pure).
+"""Turns driven through as curves: which vertices of a route the robot may take without
+stopping, the curve it drives there, and how fast (pure).
 
 The point-and-go base stops at every vertex that turns and turns in place, which is
-what keeps it on the checked segments.  An edge pass along a wall made of map pixels,
-or a string-pulled leg, turns by a few degrees at hundreds of vertices, and a stop at
-each costs about a second.  Such a turn can be driven through instead, with a bounded
-cut of the corner:
+what keeps it on the checked segments.  An edge pass along a wall made of map pixels
+turns by 0.1-0.5 rad every few centimetres (each pixel corner's offset is an arc), and
+a stop at each costs about a second.  The vertices a route marks (``flow``) are rounded
+off instead, and the robot drives the rounded route as one curve:
 
-The robot turns by phi with the fastest rest-to-rest rate profile the angular
-acceleration limit alpha allows (the in-place turn's profile: T = 2 sqrt(phi / alpha))
-while driving on at speed v, starting D = v sqrt(phi / alpha) before the vertex (half
-the distance it drives during the turn) and aiming at the next waypoint from there.
-Its path then stays inside the triangle of the switching point S, the vertex V and the
-next waypoint W, at most D sin(phi) from V (the distance from V to the chord S-W).
-With the cut bounded by CORNER_CUT_M:
+* **Fillets.**  A vertex V turning by phi between segments of lengths L1 and L2 is
+  rounded by the circular arc tangent to both segments at the distance
 
-    v_k = min(v_max, cut / (sin(phi) sqrt(phi / alpha)), (L / 4) / sqrt(phi / alpha))
+      d = min(L1', L2', CORNER_CUT_M / tan(|phi| / 4))
 
-(L the shorter of the two segments at the vertex: a turn is over well before the next
-one's window), for phi up to FLOW_MAX_RAD (the turn's peak rate sqrt(phi alpha) stays
-below the turn-rate limit) and segments of at least MIN_FLOW_SEGMENT_M: on an offset
-arc's few-centimetre segments the robot aims at a waypoint so close that its heading
-lags from one turn into the next, and it left the corner's triangle (6 mm towards a
-wall, bundled map); such vertices stop.  Whoever makes a route checks that the footprint stays
-clear along the chord S-W (``flow_vertices``): with the checked segments S-V and V-W,
-the disk swept over the triangle is covered.  Other turns stop, as before.
+  from V (radius rho = d / tan(|phi| / 2); the arc passes d tan(|phi| / 4) inside V).
+  L' is half the segment where the neighbouring vertex is rounded too (fillets never
+  overlap; on an offset arc's vertices the fillets join into the arc again) and the
+  segment less SMOOTHING_M / 2 where it is a stop.
+* **A curvature the robot can follow.**  A curvature step asks for a step of the turn
+  rate, which the angular acceleration limit does not allow.  The heading along the
+  rounded leg is averaged over SMOOTHING_M (the curvature then ramps into and out of
+  each fillet; over less towards the stops, so that the leg still starts and ends along
+  its first and last segments) and the curve is the integral of that heading from the
+  leg's start, shifted by the fraction of a millimetre that makes it end on the leg's
+  last vertex.
+* **Speed.**  On curvature kappa the turn rate v kappa stays within TURN_SHARE of the
+  turn-rate limit, and the turn rate changes at d(omega)/dt = v^2 dkappa/ds +
+  kappa dv/dt: each term is kept within ANGULAR_SHARE of the angular acceleration
+  limit alpha (v <= sqrt(share alpha / |dkappa/ds|), |dv/dt| <= share alpha / |kappa|).
+  A forward and a backward pass from a stop at both ends give the speed profile.
+
+Whoever makes a route checks the curve itself against the map (``flow_vertices``:
+its SAMPLE_M chords, with the radius the caller checks its
+routes with, which allows for the tracker's error) and leaves the marks where it is clear; the base
+(``fleet.core.controller``) builds the same curve from the same waypoints and tracks
+it, and ``fleet plan`` times its plan with the same profile (``fleet.core.trajectory``).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from fleet.core.geometry import segment_is_clear
+from fleet.core.geometry import blocked_segments
 from fleet.core.kinematics import DriveLimits
 
-FLOW_MAX_RAD = 0.6  # turns up to this are driven through [rad]
-CORNER_CUT_M = 0.01  # a turn driven through leaves the path by at most this, inwards [m]
-MIN_CORNER_SPEED_MPS = 0.03  # slower than this a stop and a turn in place is as good
-MIN_FLOW_SEGMENT_M = 0.1  # both segments at a turn driven through are this long [m]
+FLOW_MAX_RAD = 0.6  # turns up to this are rounded off [rad]
+CORNER_CUT_M = 0.01  # a fillet passes at most this inside its vertex [m]
+SMOOTHING_M = 0.04  # the curvature is averaged over this arc length [m]
+SAMPLE_M = 0.005  # the curve's sample spacing [m]
+TURN_SHARE = 0.8  # of the turn-rate limit, on a curve
+ANGULAR_SHARE = 0.4  # of the angular acceleration limit, for each of its two terms
+TRACK_MARGIN_M = 0.0  # beyond the radius the caller checks with (which allows for it) [m]
+MIN_CORNER_SPEED_MPS = 0.03  # a curve slower than this somewhere: a stop is as good
 
 
 def turn_angles(points: np.ndarray) -> np.ndarray:
     """|heading change| [rad] at each vertex of a polyline (0 at both ends)."""
+    return np.abs(signed_turns(points))
+
+
+def signed_turns(points: np.ndarray) -> np.ndarray:
+    """Heading change [rad, left +] at each vertex of a polyline (0 at both ends)."""
     steps = np.diff(np.asarray(points, dtype=float), axis=0)
     heading = np.arctan2(steps[:, 1], steps[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
-    return np.r_[0.0, turn, 0.0]
+    return np.r_[0.0, np.angle(np.exp(1j * np.diff(heading))), 0.0]
 
 
-def corner_speed(turn_rad: float, before_m: float, after_m: float, limits: DriveLimits,
-                 cut_m: float = CORNER_CUT_M) -> float:
-    """The speed [m/s] to pass a vertex turning by ``turn_rad`` between segments of
-    ``before_m`` and ``after_m`` (0 when it is not driven through: a stop)."""
-    if turn_rad <= 0.0:
-        return limits.max_speed_mps
-    if turn_rad > FLOW_MAX_RAD or min(before_m, after_m) < MIN_FLOW_SEGMENT_M:
-        return 0.0
-    lag = math.sqrt(turn_rad / limits.max_angular_accel_rps2)  # D / v [s]
-    v = min(limits.max_speed_mps, cut_m / (math.sin(turn_rad) * lag),
-            0.25 * min(before_m, after_m) / lag)
-    return v if v >= MIN_CORNER_SPEED_MPS else 0.0
+@dataclass(frozen=True)
+class Curve:
+    """One leg of a route driven as a curve, from a stop to a stop.
+
+    Attributes:
+        xy: (N, 2) samples [m], SAMPLE_M apart along the curve (the last one closer).
+        s: (N,) arc length of each sample [m].
+        theta: (N,) heading [rad] (unwrapped).
+        kappa: (N,) curvature [1/m], left positive.
+        speed: (N,) speed profile [m/s], 0 at both ends.
+        vertex_s: arc length [m] at which the curve passes each of the leg's points.
+    """
+
+    xy: np.ndarray
+    s: np.ndarray
+    theta: np.ndarray
+    kappa: np.ndarray
+    speed: np.ndarray
+    vertex_s: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        """Time [s] to drive the curve at its speed profile."""
+        return float(_profile_time(self.s, self.speed))
 
 
-def corner_window_m(turn_rad: float, speed_mps: float, limits: DriveLimits) -> float:
-    """D [m]: how far before a vertex a robot at ``speed_mps`` starts its turn."""
-    return speed_mps * math.sqrt(turn_rad / limits.max_angular_accel_rps2)
+def _profile_time(s: np.ndarray, v: np.ndarray) -> float:
+    ds = np.diff(s)
+    mean = 0.5 * (v[:-1] + v[1:])
+    return float(np.sum(ds / np.maximum(mean, 1e-9)))
 
 
-def flow_vertices(points_px: np.ndarray, blocked_padded: np.ndarray, radius_px: float,
-                  px_m: float, limits: DriveLimits, straight_rad: float) -> np.ndarray:
-    """Per vertex of a route [px]: True when the robot may drive through it (a turn
-    above ``straight_rad`` with a corner speed, whose chord from the switching point to
-    the next vertex keeps the disk of ``radius_px`` clear)."""
-    pts = np.asarray(points_px, dtype=float)
+def fillet_distances(points: np.ndarray, rounded: np.ndarray) -> np.ndarray:
+    """d [m] per vertex of a leg (see the module): 0 where the vertex is not rounded."""
+    pts = np.asarray(points, dtype=float)
     n = len(pts)
-    out = np.zeros(n, dtype=bool)
-    if n < 3:
-        return out
-    turn = turn_angles(pts)
-    seg = np.hypot(*np.diff(pts, axis=0).T)
-    for k in np.nonzero((turn > straight_rad) & (turn <= FLOW_MAX_RAD))[0]:
-        v = corner_speed(float(turn[k]), seg[k - 1] * px_m, seg[k] * px_m, limits)
-        if v <= 0.0:
+    length = np.hypot(*np.diff(pts, axis=0).T)
+    turn = np.abs(signed_turns(pts))
+    d = np.zeros(n)
+    for k in range(1, n - 1):
+        if not rounded[k] or turn[k] <= 0.0:
             continue
-        d_px = corner_window_m(float(turn[k]), v, limits) / px_m
-        s = pts[k] - (pts[k] - pts[k - 1]) * (d_px / max(seg[k - 1], 1e-12))
-        out[k] = segment_is_clear(blocked_padded, s[0], s[1], pts[k + 1, 0], pts[k + 1, 1],
-                                  radius_px)
+        d[k] = min(length[k - 1] / 2, length[k] / 2, CORNER_CUT_M / math.tan(turn[k] / 4))
+    return d
+
+
+def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) -> Curve:
+    """The curve of a leg (points [m], from a stop to a stop) whose ``rounded`` inner
+    vertices are rounded off (see the module); other inner vertices keep their kink."""
+    pts = np.asarray(points_m, dtype=float)
+    rounded = np.asarray(rounded, dtype=bool).copy()
+    rounded[0] = rounded[-1] = False
+    steps = np.diff(pts, axis=0)
+    length = np.hypot(*steps.T)
+    heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
+    turn = np.abs(np.diff(heading))
+    d = fillet_distances(pts, rounded)
+    arc = np.zeros(len(pts))
+    inner = d[1:-1] > 0
+    arc[1:-1][inner] = d[1:-1][inner] / np.tan(turn[inner] / 2) * turn[inner]
+    # Where the curve passes each vertex (its fillet's middle), and the heading as a
+    # function of arc length: piecewise linear, turning over each fillet.
+    vertex_s = np.r_[0.0, np.cumsum(length)] - np.cumsum(2 * d - arc) + (d - arc / 2)
+    vertex_s[0] = 0.0
+    total = float(vertex_s[-1])
+    knots_s = np.r_[0.0, np.column_stack([vertex_s[1:-1] - arc[1:-1] / 2,
+                                          vertex_s[1:-1] + arc[1:-1] / 2]).ravel(), total]
+    knots_th = np.r_[heading[0], np.column_stack([heading[:-1], heading[1:]]).ravel(),
+                     heading[-1]]
+    n = max(math.ceil(total / SAMPLE_M), 1)
+    s = np.r_[np.arange(n) * SAMPLE_M, total]
+    # The heading averaged over SMOOTHING_M (the curvature then is the average of the
+    # fillets' over it), over less towards the stops, so that the leg starts and ends
+    # along its first and last segments (at a stop the turn rate may change at once).
+    raw = np.interp(s, knots_s, knots_th)
+    cum = np.r_[0.0, np.cumsum(0.5 * (raw[:-1] + raw[1:]) * np.diff(s))]
+    idx = np.arange(len(s))
+    half = np.minimum.reduce([np.full(len(s), round(SMOOTHING_M / 2 / SAMPLE_M)), idx,
+                              len(s) - 1 - idx])
+    lo, hi = idx - half, idx + half
+    width = s[hi] - s[lo]
+    theta = np.where(half > 0, (cum[hi] - cum[lo]) / np.maximum(width, 1e-12), raw)
+    smooth = np.diff(theta)  # per cell [rad]
+    mid_theta = theta[:-1] + 0.5 * smooth
+    ds = np.diff(s)
+    xy = pts[0] + np.r_[np.zeros((1, 2)), np.cumsum(
+        ds[:, None] * np.column_stack([np.cos(mid_theta), np.sin(mid_theta)]), axis=0)]
+    # The averaging leaves the end a little off the last point (a fraction of a
+    # millimetre): shifted back along the way, in proportion to the arc length.
+    xy -= (xy[-1] - pts[-1]) * (s / max(total, 1e-12))[:, None]
+    per_cell = smooth / np.maximum(ds, 1e-12)
+    kappa = np.zeros(len(s))
+    kappa[:-1] += 0.5 * per_cell
+    kappa[1:] += 0.5 * per_cell
+    cap, accel = speed_caps(s, kappa, limits)
+    return Curve(xy, s, theta, kappa, _passes(s, cap, accel), vertex_s)
+
+
+def speed_caps(s: np.ndarray, kappa: np.ndarray, limits: DriveLimits
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(speed cap [m/s], acceleration limit [m/s^2]) per sample of a curve (see the
+    module); the caps at both ends are 0 (stops)."""
+    lim = limits
+    k = np.abs(kappa)
+    dk = np.abs(np.gradient(kappa, s)) if len(s) > 2 else np.zeros_like(s)
+    alpha = ANGULAR_SHARE * lim.max_angular_accel_rps2
+    cap = np.minimum(lim.max_speed_mps, TURN_SHARE * lim.max_turn_rate_rps / np.maximum(k, 1e-9))
+    cap = np.minimum(cap, np.sqrt(alpha / np.maximum(dk, 1e-9)))
+    accel = np.minimum(lim.max_accel_mps2, alpha / np.maximum(k, 1e-9))
+    cap[0] = cap[-1] = 0.0
+    return cap, accel
+
+
+@numba.njit(cache=True)
+def _passes(s, cap, accel):
+    """Forward and backward passes: the fastest speeds under ``cap`` that accelerate and
+    brake within ``accel`` between samples."""
+    v = cap.copy()
+    for i in range(1, len(s)):
+        a = min(accel[i - 1], accel[i])
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * a * (s[i] - s[i - 1])))
+    for i in range(len(s) - 2, -1, -1):
+        a = min(accel[i], accel[i + 1])
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * a * (s[i + 1] - s[i])))
+    return v
+
+
+def legs(turn: np.ndarray, marks: np.ndarray, straight_rad: float) -> list[tuple[int, int]]:
+    """(first, last) vertex of each leg of a route: legs end at the vertices that turn
+    by more than ``straight_rad`` and are not marked, and at the route's ends."""
+    n = len(turn)
+    stops = [0] + [k for k in range(1, n - 1) if turn[k] > straight_rad and not marks[k]] + \
+        [n - 1]
+    return list(itertools.pairwise(stops))
+
+
+def route_curves(points_m: np.ndarray, marks: np.ndarray, limits: DriveLimits,
+                 straight_rad: float) -> dict[int, Curve]:
+    """The curve of each leg of a route [m] that rounds a marked vertex, by its first
+    vertex (legs without one are driven point-and-go)."""
+    pts = np.asarray(points_m, dtype=float)
+    marks = np.asarray(marks, dtype=bool)
+    turn = turn_angles(pts)
+    out = {}
+    for a, b in legs(turn, marks, straight_rad):
+        inner = np.zeros(b - a + 1, dtype=bool)
+        inner[1:-1] = True  # every inner vertex of a leg is rounded or nearly straight
+        if marks[a + 1:b].any():
+            out[a] = leg_curve(pts[a:b + 1], inner, limits)
+    return out
+
+
+def flow_vertices(points_m: np.ndarray, to_px: Callable[[np.ndarray], np.ndarray],
+                  blocked_padded: np.ndarray, radius_px: float, px_m: float,
+                  limits: DriveLimits, straight_rad: float) -> np.ndarray:
+    """Per vertex of a route [m]: True when the robot may drive through it (see the
+    module): a turn above ``straight_rad`` and up to FLOW_MAX_RAD, on a leg whose curve
+    keeps the disk of ``radius_px`` + TRACK_MARGIN_M clear and nowhere needs to be
+    slower than MIN_CORNER_SPEED_MPS.  ``to_px`` maps (N, 2) points [m] to the pixels
+    (row, col) of ``blocked_padded`` (``px_m`` metres each).  Where a curve fails, the
+    marked vertex nearest to the failure is left out and the legs are built again."""
+    metres = np.asarray(points_m, dtype=float).reshape(-1, 2)
+    n = len(metres)
+    marks = np.zeros(n, dtype=bool)
+    if n < 3:
+        return marks
+    turn = turn_angles(metres)
+    marks[1:-1] = (turn[1:-1] > straight_rad) & (turn[1:-1] <= FLOW_MAX_RAD)
+    check_r = radius_px + TRACK_MARGIN_M / px_m
+    queue = legs(turn, marks, straight_rad)
+    while queue:  # legs are independent: a failing one is split where marks go
+        a, b = queue.pop()
+        if not marks[a + 1:b].any():
+            continue
+        curve = leg_curve(metres[a:b + 1], np.ones(b - a + 1, dtype=bool), limits)
+        fail = _failing_samples(curve, to_px, blocked_padded, check_r, limits)
+        if not fail:
+            continue
+        candidates = np.arange(a + 1, b)[marks[a + 1:b]]
+        at = curve.vertex_s[candidates - a]
+        bad = sorted({int(candidates[np.argmin(np.abs(at - curve.s[f]))]) for f in fail})
+        marks[bad] = False
+        queue += list(itertools.pairwise([a, *bad, b]))
+    return marks
+
+
+def _failing_samples(curve: Curve, to_px: Callable[[np.ndarray], np.ndarray],
+                     blocked_padded: np.ndarray, radius_px: float,
+                     limits: DriveLimits) -> list[int]:
+    """Samples of a curve that end a chord that is not clear (chords of SAMPLE_M: on a
+    4 cm radius their sagitta is below 0.1 mm); else the slowest one when its speed cap
+    is below MIN_CORNER_SPEED_MPS."""
+    px = np.ascontiguousarray(to_px(curve.xy), dtype=np.float64)
+    out = (np.flatnonzero(blocked_segments(blocked_padded, px, radius_px)) + 1).tolist()
+    cap, _ = speed_caps(curve.s, curve.kappa, limits)
+    cap[0] = cap[-1] = math.inf
+    if not out and cap.min() < MIN_CORNER_SPEED_MPS:
+        out.append(int(np.argmin(cap)))
     return out

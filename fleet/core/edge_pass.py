@@ -9,10 +9,11 @@ space at the robot radius, which shapely's buffer computes) therefore sweeps the
 wall band, corners and narrow places included, in one drive per boundary ring, where
 visit points leave scallops.
 
-The offset is taken ``margin_m`` beyond r and then simplified by at most half of that,
-so the ring keeps a clearance of r + margin / 2 and has few vertices; every segment is
-checked with the planner's exact disk test (``fleet.core.geometry``) as well.  The floor
-strip lost to the margin is ``margin_m`` wide along the boundary.
+The offset is taken ``margin_m`` beyond r and then simplified by ``simplify_m`` (1 mm:
+the ring's small turns are driven as curves, not stops, so a close fit costs little),
+so the ring keeps a clearance of r + margin - simplify; every segment is checked with
+the planner's exact disk test (``fleet.core.geometry``) as well.  The floor strip lost
+to the margin is about ``margin_m`` wide along the boundary.
 
 Coordinates: lattice pixel units (row, col), as the planner's paths.
 """
@@ -29,6 +30,7 @@ from fleet.core.maps import OccupancyMap
 from fleet.core.metrics import sweep_into
 
 EDGE_MARGIN_M = 0.004  # the edge pass's clearance beyond the robot radius [m]
+EDGE_SIMPLIFY_M = 0.001  # the rings' simplification: their chords cut in by at most this [m]
 QUAD_SEGS = 8  # segments per quarter circle of the offset around convex corners
 SWEPT_SHARE = 0.95  # a cell the edge pass sweeps this much of needs no lane
 
@@ -49,7 +51,8 @@ def obstacle_geometry(occ: OccupancyMap):
 
 
 def boundary_rings(occ: OccupancyMap, reachable: np.ndarray, scale: int, radius_m: float,
-                   margin_m: float = EDGE_MARGIN_M) -> list[np.ndarray]:
+                   margin_m: float = EDGE_MARGIN_M,
+                   simplify_m: float = EDGE_SIMPLIFY_M) -> list[np.ndarray]:
     """Closed rings (first vertex repeated last) along the boundary of the centres the
     robot can reach, ``radius_m + margin_m`` from every obstacle, in lattice px.
 
@@ -60,7 +63,7 @@ def boundary_rings(occ: OccupancyMap, reachable: np.ndarray, scale: int, radius_
     offset_px = (radius_m + margin_m) / occ.resolution_m
     centres = box(0, 0, w, h).difference(
         obstacle_geometry(occ).buffer(offset_px, quad_segs=QUAD_SEGS))
-    centres = centres.simplify(0.5 * margin_m / occ.resolution_m, preserve_topology=True)
+    centres = centres.simplify(simplify_m / occ.resolution_m, preserve_topology=True)
     rows, cols = np.nonzero(reachable)
     if not len(rows):
         return []

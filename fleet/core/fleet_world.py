@@ -28,10 +28,10 @@ BODY_GUARD_M = 0.06  # a lost body blocks cell anchors closer than two radii and
 # (robot_agent.brain.LOOKAHEAD_M, 0.15 m): a claim of a cell whose anchor lies farther
 # than this many cell edges from where the robot says it stands is not plausible.
 CLAIM_REACH_CELLS = 1.5
-# The edge pass runs this much beyond the true radius (simplified by half of it), and its
-# legs are checked this much beyond: a route along a ring keeps to its segments within
-# a few millimetres (turns driven through cut 1 cm only where the chord is clear).
-FLEET_EDGE_MARGIN_M = 0.006
+# The edge pass runs this much beyond the true radius (simplified by 1 mm), and its legs
+# are checked this much beyond: a route along a ring keeps to its segments, and to the
+# curves its small turns are driven as (checked themselves), within about a millimetre.
+FLEET_EDGE_MARGIN_M = 0.004
 EDGE_CLEARANCE_M = 0.002
 
 

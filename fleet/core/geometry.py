@@ -86,6 +86,17 @@ def polyline_is_clear(blocked_padded, points, radius_px):
 
 
 @numba.njit(cache=True)
+def blocked_segments(blocked_padded, points, radius_px):
+    """Per segment of an (N, 2) polyline: True where it is not clear (see
+    segment_is_clear)."""
+    out = np.zeros(max(points.shape[0] - 1, 0), dtype=np.bool_)
+    for k in range(points.shape[0] - 1):
+        out[k] = not segment_is_clear(blocked_padded, points[k, 0], points[k, 1],
+                                      points[k + 1, 0], points[k + 1, 1], radius_px)
+    return out
+
+
+@numba.njit(cache=True)
 def _window_dijkstra(passable, goals, start_r, start_c):
     """8-connected Dijkstra on a window; returns the flat index path start -> first goal."""
     h, w = passable.shape

@@ -12,13 +12,16 @@ timed before, made the bundled map's plan 2,979 s where this gives 4,300.
 
 Samples are taken every ``dt_s`` [s] and at every vertex, so the sampled polyline is
 the path itself (no cut corners).
+
+Vertices marked to drive through (``flow``, see ``fleet.core.cornering``) join their
+legs into curves, timed with the speed profile the base tracks them at.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fleet.core.cornering import corner_speed, corner_window_m
+from fleet.core.cornering import Curve, route_curves
 from fleet.core.kinematics import DriveLimits
 
 STRAIGHT_RAD = 0.02  # the controller drives through vertices turning less than this
@@ -45,44 +48,15 @@ def _progress(t: np.ndarray, duration: np.ndarray, peak: np.ndarray, accel: floa
     return np.where(distance > 0, np.clip(done / np.maximum(distance, 1e-12), 0.0, 1.0), 1.0)
 
 
-def _speed_caps(pts: np.ndarray, flow: np.ndarray, lim: DriveLimits, straight_rad: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points, speed cap [m/s], stop) per vertex: a turn stops (cap 0, a turn in place)
-    unless ``flow`` marks it and it has a corner speed; the robot keeps to that speed
-    over the corner's window, D either side of the vertex, which is added as two
-    vertices on the segments."""
-    steps = np.diff(pts, axis=0)
-    length = np.hypot(*steps.T)
-    heading = np.arctan2(steps[:, 1], steps[:, 0])
-    turn = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(heading)))), 0.0]
-    n = len(pts)
-    out, caps, stops = [pts[0]], [0.0], [False]
-    for k in range(1, n):
-        speed, window = lim.max_speed_mps, 0.0
-        is_stop = k == n - 1
-        if k < n - 1 and turn[k] > straight_rad:
-            speed = corner_speed(float(turn[k]), length[k - 1], length[k], lim) if flow[k] \
-                else 0.0
-            is_stop = speed <= 0.0
-            window = 0.0 if is_stop else corner_window_m(float(turn[k]), speed, lim)
-        if window > 0.0:
-            out.append(pts[k] - steps[k - 1] * (window / length[k - 1]))
-            caps.append(speed)
-            stops.append(False)
-        out.append(pts[k])
-        caps.append(0.0 if k == n - 1 else speed)
-        stops.append(is_stop)
-        if window > 0.0:
-            out.append(pts[k] + steps[k] * (window / length[k]))
-            caps.append(speed)
-            stops.append(False)
-    out, caps, stops = np.array(out), np.array(caps), np.array(stops)
-    # Windows of two corners that meet half-way: one vertex, the slower cap.
-    same = np.r_[False, np.hypot(*np.diff(out, axis=0).T) <= 1e-12]
-    for k in np.nonzero(same)[0]:
-        caps[k - 1] = min(caps[k - 1], caps[k])
-        stops[k - 1] |= stops[k]
-    return out[~same], caps[~same], stops[~same]
+def _speed_caps(pts: np.ndarray, lim: DriveLimits, straight_rad: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(speed cap [m/s], stop) per vertex: a turn and the path's end stop (cap 0, a
+    turn in place)."""
+    turn = np.abs(np.angle(np.exp(1j * np.diff(np.arctan2(*np.diff(pts, axis=0).T[::-1])))))
+    stops = np.r_[False, turn > straight_rad, True]
+    cap = np.where(stops, 0.0, lim.max_speed_mps)
+    cap[0] = 0.0  # from a standstill
+    return cap, stops
 
 
 def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
@@ -91,20 +65,72 @@ def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
     """(K, 4) array of rows (t [s], x [m], y [m], theta [rad]) along the path.
 
     ``flow`` (one bool per vertex, see ``fleet.core.cornering``) marks the turns the
-    robot drives through at their corner speed instead of stopping; the speed profile
-    then accelerates and brakes at the limits between the vertices' speed caps (a
-    forward and a backward pass), and such a turn takes no time of its own beyond the
-    corner speed held over its window.
+    robot drives through: each leg between stops with a marked vertex is a curve, driven
+    at its speed profile; the rest is point-and-go, with turns in place between.
     """
     lim = limits or DriveLimits()
-    a = lim.max_accel_mps2
     pts = np.asarray(points_xy, dtype=np.float64)
     keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-12]
     flow = np.zeros(len(pts), dtype=bool) if flow is None else np.asarray(flow, bool)[keep]
     pts = pts[keep]
     if len(pts) < 2:
         return np.array([[0.0, pts[0, 0], pts[0, 1], 0.0]])
-    pts, cap, stop = _speed_caps(pts, flow, lim, straight_rad)
+    curves = route_curves(pts, flow, lim, straight_rad) if flow.any() else {}
+    if not curves:
+        return _point_and_go(pts, lim, dt_s, straight_rad)
+    parts: list[np.ndarray] = []
+    t, heading, plain_from = 0.0, None, 0
+    for a in sorted(curves):
+        curve = curves[a]
+        if a > plain_from:
+            t, heading = _append(parts, _point_and_go(pts[plain_from:a + 1], lim, dt_s,
+                                                      straight_rad), t, heading, lim, dt_s)
+        t, heading = _append(parts, _curve_rows(curve, dt_s), t, heading, lim, dt_s)
+        plain_from = a + len(curve.vertex_s) - 1
+    if plain_from < len(pts) - 1:
+        t, heading = _append(parts, _point_and_go(pts[plain_from:], lim, dt_s, straight_rad),
+                             t, heading, lim, dt_s)
+    return np.concatenate(parts)
+
+
+def _curve_rows(curve: Curve, dt_s: float) -> np.ndarray:
+    """Rows (t, x, y, theta) of a curve driven at its speed profile, every ``dt_s``."""
+    mean = 0.5 * (curve.speed[:-1] + curve.speed[1:])
+    at = np.r_[0.0, np.cumsum(np.diff(curve.s) / np.maximum(mean, 1e-9))]
+    t = np.union1d(np.arange(0.0, at[-1], dt_s), [at[-1]])
+    return np.column_stack([t, np.interp(t, at, curve.xy[:, 0]), np.interp(t, at, curve.xy[:, 1]),
+                            np.angle(np.exp(1j * np.interp(t, at, curve.theta)))])
+
+
+def _append(parts: list[np.ndarray], rows: np.ndarray, t: float, heading: float | None,
+            lim: DriveLimits, dt_s: float) -> tuple[float, float]:
+    """Append ``rows`` (timed from 0) after a turn in place from ``heading`` to their
+    first heading; the time and heading at their end."""
+    if heading is not None:
+        turn = float(np.angle(np.exp(1j * (rows[0, 3] - heading))))
+        duration, peak = _profile(np.array([abs(turn)]), lim.max_turn_rate_rps,
+                                  lim.max_angular_accel_rps2)
+        tau = np.r_[np.arange(dt_s, duration[0], dt_s), duration[0]] if duration[0] > 0 \
+            else np.zeros(0)
+        done = _progress(tau, duration, peak, lim.max_angular_accel_rps2, np.array([abs(turn)]))
+        parts.append(np.column_stack([t + tau, np.full(len(tau), rows[0, 1]),
+                                      np.full(len(tau), rows[0, 2]),
+                                      np.angle(np.exp(1j * (heading + turn * done)))]))
+        t += float(duration[0])
+        rows = rows[1:]
+    shifted = rows.copy()
+    shifted[:, 0] += t
+    parts.append(shifted)
+    return float(shifted[-1, 0]) if len(shifted) else t, float(rows[-1, 3]) if len(rows) \
+        else heading
+
+
+def _point_and_go(pts: np.ndarray, lim: DriveLimits, dt_s: float, straight_rad: float
+                  ) -> np.ndarray:
+    """Rows (t, x, y, theta) of a path (>= 2 distinct points) driven point-and-go from
+    a stop facing along its first segment (see the module)."""
+    a = lim.max_accel_mps2
+    cap, stop = _speed_caps(pts, lim, straight_rad)
     steps = np.diff(pts, axis=0)
     length = np.hypot(*steps.T)
     heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))

@@ -182,13 +182,15 @@ def plan_metrics(fl: Floor, plan: OfflinePlan, trajectory: np.ndarray) -> dict:
 
 
 def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
-    """Timed (t, x, y, theta) trajectory of the plan in the map frame, the turns whose
-    corner cut stays clear driven through (``fleet.core.cornering``)."""
+    """Timed (t, x, y, theta) trajectory of the plan in the map frame, the small turns
+    whose curves stay clear driven through (``fleet.core.cornering``)."""
     x, y = fl.lattice.pixel_to_world(plan.path_px[:, 0], plan.path_px[:, 1])
+    xy = np.column_stack([x, y])
     limits = plan_limits(fl)
-    flow = flow_vertices(plan.path_px, fl.blocked_padded, fl.clear_radius_px,
-                         fl.lattice.resolution_m, limits, STRAIGHT_RAD)
-    return timed_trajectory(np.column_stack([x, y]), limits, flow=flow)
+    flow = flow_vertices(xy, lambda p: np.column_stack(fl.lattice.world_to_pixel(p[:, 0], p[:, 1])),
+                         fl.blocked_padded, fl.clear_radius_px, fl.lattice.resolution_m,
+                         limits, STRAIGHT_RAD)
+    return timed_trajectory(xy, limits, flow=flow)
 
 
 def plan_limits(fl: Floor) -> DriveLimits:
