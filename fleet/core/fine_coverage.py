@@ -15,8 +15,12 @@ From them come the fleet's lower bound T* = A / (k w v_max) (A the reachable flo
 [m^2], k robots, w the coverage width, v_max the drive limit): no fleet can cover the
 floor faster.  Centre clearances come from a Euclidean distance transform between
 sub-pixel centres, less half a sub-pixel (exact towards a wall along the grid, a few
-millimetres generous at corners).  Against exact plane geometry (the tests' shapely
-checker) the coverage agrees within 0.13 pp on every shared map.
+millimetres generous at corners).  Along the floor's edge, where an edge pass sweeps
+parallel to a wall a few millimetres off, the sub-pixels the sweep's boundary crosses
+count their swept share (from the centre's distance to the paths), not all or nothing:
+counted by centres, a bundled map plan's figure was 0.30 pp above the exact one.
+Against exact plane geometry (the tests' shapely checker) the coverage agrees within
+0.13 pp on every shared map.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from fleet.core.maps import OccupancyMap
 from fleet.core.metrics import sweep_into
@@ -101,7 +106,39 @@ def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
     for traj in trajectories:
         sweep_into(swept, to_fine(traj), width_m / 2 / px_m)
     area = px_m * px_m
-    return FineCoverage(float(floor.sum()) * area, float((floor & swept).sum()) * area, s)
+    covered = float((floor & swept).sum()) + _edge_correction(
+        floor, swept, [to_fine(t) for t in trajectories], width_m / 2 / px_m)
+    return FineCoverage(float(floor.sum()) * area, covered * area, s)
+
+
+def _edge_correction(floor: np.ndarray, swept: np.ndarray, paths_fine: list[np.ndarray],
+                     cover_px: float) -> float:
+    """Sub-pixels to add to the swept count for the floor's edge (may be negative).
+
+    The floor's edge runs along sub-pixel sides (walls are map pixel squares), and an
+    edge pass runs parallel to it a few millimetres off: a sub-pixel there counts all
+    swept or all missed by its centre, by up to half a sub-pixel times the wall's
+    length.  At the edge sub-pixels the sweep's boundary crosses (swept next to missed),
+    the swept share is taken from the centre's distance D to the paths instead:
+    clip(1/2 + (w/2 - D) / px, 0, 1), exact for a boundary parallel to a side."""
+    edge = floor & ~ndimage.binary_erosion(floor, border_value=0)
+    near = ndimage.binary_dilation(swept) & ~ndimage.binary_erosion(swept, border_value=0)
+    rows, cols = np.nonzero(edge & near)
+    if not len(rows):
+        return 0.0
+    points = []
+    for path in paths_fine:  # vertices at most 0.2 sub-pixel apart: the nearest is exact
+        if len(path) < 2:
+            points.append(path)
+            continue
+        steps = np.diff(path, axis=0)
+        n = np.maximum(np.ceil(np.hypot(*steps.T) / 0.2).astype(np.int64), 1)
+        k = np.repeat(np.arange(len(steps)), n)
+        frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+        points.append(np.vstack([path[k] + frac[:, None] * steps[k], path[-1:]]))
+    d, _ = cKDTree(np.vstack(points)).query(np.column_stack([rows + 0.5, cols + 0.5]))
+    share = np.clip(0.5 + (cover_px - d), 0.0, 1.0)
+    return float(share.sum() - swept[rows, cols].sum())
 
 
 def floor_figures(occ: OccupancyMap, radius_m: float, width_m: float, max_speed_mps: float,
