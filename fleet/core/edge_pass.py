@@ -29,7 +29,7 @@ from fleet.core.geometry import pixel_path, segment_is_clear, shortcut_polyline
 from fleet.core.maps import OccupancyMap
 from fleet.core.metrics import sweep_into
 
-EDGE_MARGIN_M = 0.004  # the edge pass's clearance beyond the robot radius [m]
+EDGE_MARGIN_M = 0.003  # the edge pass's clearance beyond the robot radius [m]
 EDGE_SIMPLIFY_M = 0.001  # the rings' simplification: their chords cut in by at most this [m]
 QUAD_SEGS = 8  # segments per quarter circle of the offset around convex corners
 SWEPT_SHARE = 0.95  # a cell the edge pass sweeps this much of needs no lane
