@@ -298,9 +298,8 @@ class AgentBrain:
         (``fleet.core.cornering``)."""
         if len(points) < 3:
             return ()
-        fl = self.world.floor
         marks = flow_vertices(points, self._to_px, self.lattice[0], self.world.edge_radius_px,
-                              fl.lattice.resolution_m, self.limits, STRAIGHT_RAD)
+                              self.limits, STRAIGHT_RAD)
         return tuple(int(k) for k in np.nonzero(marks)[0])
 
     def _to_px(self, xy: np.ndarray) -> np.ndarray:

@@ -143,7 +143,7 @@ def test_a_turn_whose_curve_would_touch_an_obstacle_is_not_driven_through(room):
     bend = np.array([vertex - 20 * u_in, vertex, vertex + 20 * u_out])  # [px]
     assert turn_angles(bend)[1] == pytest.approx(turn)
     to_px = lambda xy: xy / res  # noqa: E731 (the map frame is the pixels, scaled)
-    args = (res, DriveLimits(), STRAIGHT_RAD)
+    args = (DriveLimits(), STRAIGHT_RAD)
     free = blocked_with_border(room.free)
     assert flow_vertices(bend * res, to_px, free, r_px, *args).tolist() == [False, True, False]
     sharp = np.array([vertex - 20 * m, vertex, vertex + 20 * (

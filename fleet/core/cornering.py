@@ -10,12 +10,11 @@ off instead, and the robot drives the rounded route as one curve:
 * **Fillets.**  A vertex V turning by phi between segments of lengths L1 and L2 is
   rounded by the circular arc tangent to both segments at the distance
 
-      d = min(L1', L2', CORNER_CUT_M / tan(|phi| / 4))
+      d = min(L1 / 2, L2 / 2, CORNER_CUT_M / tan(|phi| / 4))
 
   from V (radius rho = d / tan(|phi| / 2); the arc passes d tan(|phi| / 4) inside V).
-  L' is half the segment where the neighbouring vertex is rounded too (fillets never
-  overlap; on an offset arc's vertices the fillets join into the arc again) and the
-  segment less SMOOTHING_M / 2 where it is a stop.
+  Half a segment at most: fillets never overlap and do not depend on whether the
+  neighbours are rounded too, and on an offset arc's vertices they join into the arc.
 * **A curvature the robot can follow.**  A curvature step asks for a step of the turn
   rate, which the angular acceleration limit does not allow.  The heading along the
   rounded leg is averaged over SMOOTHING_M (the curvature then ramps into and out of
@@ -29,9 +28,9 @@ off instead, and the robot drives the rounded route as one curve:
   limit alpha (v <= sqrt(share alpha / |dkappa/ds|), |dv/dt| <= share alpha / |kappa|).
   A forward and a backward pass from a stop at both ends give the speed profile.
 
-Whoever makes a route checks the curve itself against the map (``flow_vertices``:
-its SAMPLE_M chords, with the radius the caller checks its
-routes with, which allows for the tracker's error) and leaves the marks where it is clear; the base
+Whoever makes a route checks the curve itself against the map (``flow_vertices``: its
+SAMPLE_M chords, with the radius the caller checks its routes with, which allows for
+the tracker's millimetre) and leaves the marks where it is clear; the base
 (``fleet.core.controller``) builds the same curve from the same waypoints and tracks
 it, and ``fleet plan`` times its plan with the same profile (``fleet.core.trajectory``).
 """
@@ -55,7 +54,6 @@ SMOOTHING_M = 0.04  # the curvature is averaged over this arc length [m]
 SAMPLE_M = 0.005  # the curve's sample spacing [m]
 TURN_SHARE = 0.8  # of the turn-rate limit, on a curve
 ANGULAR_SHARE = 0.4  # of the angular acceleration limit, for each of its two terms
-TRACK_MARGIN_M = 0.0  # beyond the radius the caller checks with (which allows for it) [m]
 MIN_CORNER_SPEED_MPS = 0.03  # a curve slower than this somewhere: a stop is as good
 
 
@@ -224,13 +222,13 @@ def route_curves(points_m: np.ndarray, marks: np.ndarray, limits: DriveLimits,
 
 
 def flow_vertices(points_m: np.ndarray, to_px: Callable[[np.ndarray], np.ndarray],
-                  blocked_padded: np.ndarray, radius_px: float, px_m: float,
-                  limits: DriveLimits, straight_rad: float) -> np.ndarray:
+                  blocked_padded: np.ndarray, radius_px: float, limits: DriveLimits,
+                  straight_rad: float) -> np.ndarray:
     """Per vertex of a route [m]: True when the robot may drive through it (see the
     module): a turn above ``straight_rad`` and up to FLOW_MAX_RAD, on a leg whose curve
-    keeps the disk of ``radius_px`` + TRACK_MARGIN_M clear and nowhere needs to be
-    slower than MIN_CORNER_SPEED_MPS.  ``to_px`` maps (N, 2) points [m] to the pixels
-    (row, col) of ``blocked_padded`` (``px_m`` metres each).  Where a curve fails, the
+    keeps the disk of ``radius_px`` clear and nowhere needs to be slower than
+    MIN_CORNER_SPEED_MPS.  ``to_px`` maps (N, 2) points [m] to the pixels (row, col)
+    of ``blocked_padded``.  Where a curve fails, the
     marked vertex nearest to the failure is left out and the legs are built again."""
     metres = np.asarray(points_m, dtype=float).reshape(-1, 2)
     n = len(metres)
@@ -239,14 +237,13 @@ def flow_vertices(points_m: np.ndarray, to_px: Callable[[np.ndarray], np.ndarray
         return marks
     turn = turn_angles(metres)
     marks[1:-1] = (turn[1:-1] > straight_rad) & (turn[1:-1] <= FLOW_MAX_RAD)
-    check_r = radius_px + TRACK_MARGIN_M / px_m
     queue = legs(turn, marks, straight_rad)
     while queue:  # legs are independent: a failing one is split where marks go
         a, b = queue.pop()
         if not marks[a + 1:b].any():
             continue
         curve = leg_curve(metres[a:b + 1], np.ones(b - a + 1, dtype=bool), limits)
-        fail = _failing_samples(curve, to_px, blocked_padded, check_r, limits)
+        fail = _failing_samples(curve, to_px, blocked_padded, radius_px, limits)
         if not fail:
             continue
         candidates = np.arange(a + 1, b)[marks[a + 1:b]]

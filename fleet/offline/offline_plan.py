@@ -188,8 +188,7 @@ def trajectory_of(fl: Floor, plan: OfflinePlan) -> np.ndarray:
     xy = np.column_stack([x, y])
     limits = plan_limits(fl)
     flow = flow_vertices(xy, lambda p: np.column_stack(fl.lattice.world_to_pixel(p[:, 0], p[:, 1])),
-                         fl.blocked_padded, fl.clear_radius_px, fl.lattice.resolution_m,
-                         limits, STRAIGHT_RAD)
+                         fl.blocked_padded, fl.clear_radius_px, limits, STRAIGHT_RAD)
     return timed_trajectory(xy, limits, flow=flow)
 
 
