@@ -53,8 +53,8 @@ TRACK_WINDOW = 40  # samples searched ahead for the robot's place on the curve
 
 @dataclass
 class _Run:
-    """A leg being driven as a curve: its first and last waypoint (``first`` -1: the
-    robot's start) and the sample the robot was last nearest to."""
+    """A leg being driven as a curve: its first and last waypoint (both stops) and the
+    sample the robot was last nearest to."""
 
     curve: Curve
     first: int

@@ -90,15 +90,11 @@ class Curve:
     vertex_s: np.ndarray
 
     @property
-    def duration_s(self) -> float:
-        """Time [s] to drive the curve at its speed profile."""
-        return float(_profile_time(self.s, self.speed))
-
-
-def _profile_time(s: np.ndarray, v: np.ndarray) -> float:
-    ds = np.diff(s)
-    mean = 0.5 * (v[:-1] + v[1:])
-    return float(np.sum(ds / np.maximum(mean, 1e-9)))
+    def times_s(self) -> np.ndarray:
+        """(N,) time [s] at which the robot passes each sample, at the speed profile
+        (the mean of the two samples' speeds over each step)."""
+        mean = 0.5 * (self.speed[:-1] + self.speed[1:])
+        return np.r_[0.0, np.cumsum(np.diff(self.s) / np.maximum(mean, 1e-9))]
 
 
 def fillet_distances(points: np.ndarray, rounded: np.ndarray) -> np.ndarray:

@@ -95,8 +95,7 @@ def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
 
 def _curve_rows(curve: Curve, dt_s: float) -> np.ndarray:
     """Rows (t, x, y, theta) of a curve driven at its speed profile, every ``dt_s``."""
-    mean = 0.5 * (curve.speed[:-1] + curve.speed[1:])
-    at = np.r_[0.0, np.cumsum(np.diff(curve.s) / np.maximum(mean, 1e-9))]
+    at = curve.times_s
     t = np.union1d(np.arange(0.0, at[-1], dt_s), [at[-1]])
     return np.column_stack([t, np.interp(t, at, curve.xy[:, 0]), np.interp(t, at, curve.xy[:, 1]),
                             np.angle(np.exp(1j * np.interp(t, at, curve.theta)))])
