@@ -127,6 +127,20 @@ def test_a_robot_drives_marked_turns_as_one_curve(room, n, turn, step):
     assert timed[-1, 0] == pytest.approx(flowing[-1, 0], rel=0.08)
 
 
+def test_a_closed_ring_that_starts_where_the_robot_stands_is_driven_round(room):
+    """An edge pass round a pillar: the route leads to the ring's first vertex, then
+    round the ring as one curve back to it.  The curve's end lies where the robot
+    starts it, and a base that took that for the end stopped at once."""
+    ring = arc(40, 2 * math.pi / 40, 0.04, start=(3.0, 1.5))
+    route = np.concatenate([[ring[0] - [0.3, 0.0]], ring])
+    rows = drive(room, route, tuple(range(2, len(route) - 1)), tolerance_m=0.003)
+    path = float(np.hypot(*np.diff(rows[:, 1:3], axis=0).T).sum())
+    ring_m = 40 * 0.04
+    assert path >= 0.3 + 0.95 * ring_m
+    assert np.hypot(*(rows[:, 1:3] - ring[0]).T).max() >= 0.95 * ring_m / math.pi
+    assert deviation(rows[rows[:, 5] > 0, 1:3], ring).max() <= CORNER_CUT_M
+
+
 def test_a_turn_whose_curve_would_touch_an_obstacle_is_not_driven_through(room):
     """A bend whose legs keep the footprint 1 mm clear of an obstacle's corner on the
     inside of the turn: the curve cuts the corner by up to CORNER_CUT_M and would touch,

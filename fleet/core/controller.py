@@ -49,6 +49,10 @@ TRACK_HEADING_GAIN = 0.5  # heading gain at standstill [1/s]
 TRACK_ABORT_M = 0.02  # a lateral error this large ends the curve [m]
 TRACK_ABORT_RAD = 0.5  # so does a heading error this large [rad]
 TRACK_WINDOW = 40  # samples searched ahead for the robot's place on the curve
+# The end of a curve counts as reached within the tolerance only over its last
+# END_ARC_M: a closed ring's leg starts where it ends, and a robot at its start
+# took it as done at once (fleet edge pass round a pillar, turtlebot3_world).
+END_ARC_M = 0.05
 
 
 @dataclass
@@ -201,7 +205,8 @@ class WaypointFollower:
         e_th = wrap_angle(theta - th)
         tolerance = self.tolerance_m if self.tolerance_m > 0 else p.position_tolerance_m
         ex, ey = self._xy[run.last]
-        if j == len(c.s) - 1 or math.hypot(ex - x, ey - y) <= tolerance:
+        if j == len(c.s) - 1 or (math.hypot(ex - x, ey - y) <= tolerance
+                                 and float(c.s[-1] - c.s[j]) <= END_ARC_M):
             self._run = None
             self.index = run.last  # reached, or the last few millimetres point-and-go
             return None
