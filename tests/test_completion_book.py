@@ -102,3 +102,31 @@ def test_the_walls_missed_come_first_as_edge_pass_runs(world):
     assert (lone.points[:, 4] < 0).all()
     # The runs sweep the band the lone points would leave in scallops.
     assert len(book.points[book.points[:, 4] < 0]) < len(lone.points)
+
+
+def run_points(xs: np.ndarray, y: float, run: int = 0) -> np.ndarray:
+    """Visit rows of one edge-pass run along y = ``y`` [m], places in order."""
+    return np.array([[x, y, 0.0, 0.0, float(run), float(k)] for k, x in enumerate(xs)])
+
+
+def test_a_run_split_between_two_robots_is_led_in_across_the_split(world):
+    """A robot drives the legs between its own points: where a split gives places 0-2
+    to robot_1 and 3-5 to robot_2, robot_2 starts from place 2, so the leg 2-3 is
+    driven.  A place reached already leads nothing in."""
+    points = anchor_points(world, 30)[::5]  # on the floor, apart
+    points = np.column_stack([points[:, :4], np.zeros(6), np.arange(6.0)])
+    book = CompletionBook(["robot_1", "robot_2"], points, [0, 0, 0, 1, 1, 1])
+    places = book.points_of("robot_2")[:, 5]
+    assert sorted(places.tolist()) == [2, 3, 4, 5]
+    assert sorted(book.points_of("robot_1")[:, 5].tolist()) == [0, 1, 2]
+    # Places 0-2 reached (and the copy of 2): a re-share leads nothing in from them.
+    book.done[book.points[:, 5] <= 2] = True
+    here = {"robot_1": points[0, :2], "robot_2": points[5, :2]}
+    assert book.reshare_if_idle(world, here, ["robot_1"])
+    assert set(book.points[~book.done, 5].tolist()) == {3, 4, 5}
+
+    # A copy and its original that end up with one robot go out once.
+    book = CompletionBook(["robot_1", "robot_2"], points, [0, 0, 0, 1, 1, 1])
+    assert book.robot_lost("robot_2", world, {"robot_1": points[0, :2]})
+    places = book.points_of("robot_1")[:, 5]
+    assert sorted(places.tolist()) == [0, 1, 2, 3, 4, 5]

@@ -50,6 +50,41 @@ class CompletionBook:
         self.points = as_visit_rows(self.points)
         self.owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
         self.done = np.zeros(len(self.points), dtype=bool)  # reached, or given up
+        self._lead_in()
+
+    def _lead_in(self) -> None:
+        """Where a split gives an edge-pass run's consecutive places to two robots, the
+        one whose block comes later along the run is led in from the other's last point
+        (a copy of it joins its points).  A robot drives the legs between its own points
+        only, so the leg across the split was left undriven (turtlebot3_world: a 2 m
+        leg along a wall, between the points of two robots, 0.09 m^2 missed).  Points
+        reached or given up lead nothing in: a robot that gave a point up would be
+        handed it again."""
+        todo = np.nonzero(~self.done & (self.points[:, 4] >= 0))[0]
+        if not todo.size:
+            return
+        at = {(int(self.points[i, 4]), int(self.points[i, 5])): i
+              for i in range(len(self.points))}
+        held: set[tuple[int, int, int]] = set()
+        for i in todo:
+            key = (int(self.points[i, 4]), int(self.points[i, 5]), int(self.owner[i]))
+            if key in held:  # a copy and its original re-shared to one robot
+                self.done[i] = True
+            held.add(key)
+        todo = todo[~self.done[todo]]
+        copies, owners = [], []
+        for i in todo:
+            run, place, owner = int(self.points[i, 4]), int(self.points[i, 5]), int(self.owner[i])
+            j = at.get((run, place - 1))
+            if j is None or self.done[j] or (run, place - 1, owner) in held:
+                continue
+            held.add((run, place - 1, owner))
+            copies.append(j)
+            owners.append(owner)
+        if copies:
+            self.points = np.concatenate([self.points, self.points[copies]])
+            self.owner = np.concatenate([self.owner, np.array(owners, dtype=np.int64)])
+            self.done = np.concatenate([self.done, np.zeros(len(copies), dtype=bool)])
 
     def points_of(self, robot: str) -> np.ndarray:
         """The points ``robot`` has still to visit, (n, COLUMNS)."""
@@ -83,6 +118,7 @@ class CompletionBook:
             return False
         owners = share_points(world, self.points[mine], here)
         self.owner[mine] = [self.robots.index(o) for o in owners]
+        self._lead_in()
         self.revision += 1
         return True
 
@@ -112,6 +148,7 @@ class CompletionBook:
         if not set(owners) & set(idle):
             return False  # the split leaves the idle robots out: nothing would change
         self.owner[share] = [self.robots.index(o) for o in owners]
+        self._lead_in()
         self.revision += 1
         return True
 
