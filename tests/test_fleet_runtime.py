@@ -468,10 +468,10 @@ def test_bad_scenario_is_a_clean_error(tmp_path, bad):
     assert "scenario" in proc.stderr and "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 1),
-                                             (BUNDLED_MAP, 3)],
-                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-1",
-                              "aws_small_house-3"])
+# One robot on the small map only: on the bundled map it took 16-25 s of the suite and
+# showed nothing the 3 robots there and the small map's robot do not.
+@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 3)],
+                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-3"])
 def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, k):
     """One loop, one policy: through the bus (one process per part) and in one process,
     the same scenario gives the same trajectories and makespan, to the tick."""

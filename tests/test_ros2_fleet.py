@@ -16,6 +16,7 @@ import msgspec
 import numpy as np
 import pytest
 import zenoh
+from conftest import room, write_map
 from rosbags.typesys import Stores, get_typestore
 from test_fleet_runtime import check_record, client, no_process_left, run_to_end, scenario_for
 from zenoh.ext import HistoryConfig, declare_advanced_subscriber
@@ -168,8 +169,10 @@ def test_real_robots_are_followed_from_their_odometry(tmp_path):
     fleet keys), `fleet track` follows their odometry for the coordinator and each agent
     drives its robot on the wall clock.  The run completes as a simulated one does."""
     out = tmp_path / "run"
-    scenario = msgspec.structs.replace(scenario_for(out, k=2), ros2=Ros2Settings(),
-                                       speed=10.0)
+    # A 3 m x 2.5 m room: paced at 10x, the small map's run took 50 s of the suite.
+    room_map = write_map(tmp_path, room(54, 64))
+    scenario = msgspec.structs.replace(scenario_for(out, k=2, map_path=room_map),
+                                       ros2=Ros2Settings(), speed=10.0)
     endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
     procs, _ = launch(scenario, out, real_robots=True, endpoint=endpoint)
     assert "sim" not in procs and "track" in procs
