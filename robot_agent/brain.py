@@ -352,8 +352,14 @@ class AgentBrain:
         else:
             start = self._way_out(a, lattice)
             if start is None:
+                # Its cell's anchor, where a straight move to it is clear: a robot held
+                # up by a wall's corner drove blind to it through the corner
+                # (hbrs_c069_lab, 3 robots: 17 contacts).
                 anchor = self.world.grid.anchors[self.state.cell]
                 start = (int(anchor[0]), int(anchor[1]))
+                if not self._leg_ok(a, np.array([start[0] + 0.5, start[1] + 0.5]),
+                                    blocked_padded):
+                    return None
             lead = np.array([[start[0] + 0.5, start[1] + 0.5]])
         pixels = pixel_path(reachable, start, target)
         if pixels is None:

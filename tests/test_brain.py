@@ -178,3 +178,25 @@ def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
     ahead = {world.cell_of(float(p[0]), float(p[1])) for p in run[half + 1:]
              if np.hypot(p[0] - x, p[1] - y) < BLOCKED_AVOID_M} - {-1}
     assert ahead and ahead <= set(brain.avoid)
+
+
+def test_a_robot_without_a_checked_way_out_is_not_routed_through_a_wall(tmp_map):
+    """Held up beside a pillar with no reachable pixel near it (peers' bodies stand
+    there), a completing robot whose cell's anchor lies behind the pillar gets no
+    route: it drove blind to the anchor through the pillar's corner (hbrs_c069_lab)."""
+    grey = np.zeros((44, 64), dtype=np.uint8)
+    grey[2:-2, 2:-2] = 254
+    grey[18:24, 30:36] = 0  # a 0.3 m pillar, x 1.5-1.8 m, y 1.0-1.3 m
+    occ = load_map(tmp_map(grey))
+    world = build_world(occ, RobotSpec(0.15), "corner")
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.state.cell = world.cell_of(1.2, 1.15)  # west of the pillar
+    assert brain.state.cell >= 0
+    here = np.array([1.952, 1.15])  # 15.2 cm east of it
+    fl = world.floor
+    r, c = (int(v) for v in fl.lattice.world_to_pixel(here[0], here[1]))
+    hemmed = fl.reachable.copy()
+    hemmed[max(r - 10, 0):r + 11, max(c - 10, 0):c + 11] = False
+    gr, gc = (int(v) for v in fl.lattice.world_to_pixel(1.2, 1.15))
+    goal = np.array([1.2, 1.15, gr, gc])
+    assert brain._route_to(here, goal, (fl.blocked_padded, hemmed)) is None
