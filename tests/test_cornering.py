@@ -141,6 +141,21 @@ def test_a_closed_ring_that_starts_where_the_robot_stands_is_driven_round(room):
     assert deviation(rows[rows[:, 5] > 0, 1:3], ring).max() <= CORNER_CUT_M
 
 
+def test_a_curve_that_starts_in_line_with_the_way_to_it_starts_from_a_stop(room):
+    """The route's first waypoint lies straight ahead and the curve starts there: the
+    robot brakes to it (the curve's speed profile starts from a stop) and keeps to the
+    curve; driven through at full speed it ran off the curve (into a pillar,
+    turtlebot3_world)."""
+    bend = arc(12, -0.3, 0.04, start=(2.0, 1.5))
+    route = np.concatenate([[bend[0] - [0.8, 0.0]], bend])
+    rows = drive(room, route, tuple(range(2, len(route) - 1)), tolerance_m=0.003)
+    at_start = np.hypot(*(rows[:, 1:3] - bend[0]).T) < 0.01
+    assert rows[at_start, 4].min() < 0.05
+    curve = leg_curve(bend, np.ones(len(bend), dtype=bool), DriveLimits())
+    on = rows[rows[:, 5] > 0]
+    assert len(on) and deviation(on[:, 1:3], curve.xy).max() <= 0.0015
+
+
 def test_a_turn_whose_curve_would_touch_an_obstacle_is_not_driven_through(room):
     """A bend whose legs keep the footprint 1 mm clear of an obstacle's corner on the
     inside of the turn: the curve cuts the corner by up to CORNER_CUT_M and would touch,

@@ -143,20 +143,32 @@ class WaypointFollower:
     def _curve_from(self, first: int) -> _Run | None:
         """The leg from stop ``first`` to the next stop as a curve, when it has a marked
         vertex (the legs the route's maker checked: ``fleet.core.cornering.legs``)."""
-        n = len(self._xy)
         if first not in self._starts and (first in self._marked or not self._turns_at(first)):
             return None  # not where a leg starts (the robot came off a curve)
+        last, marked = self._leg_from(first)
+        if not marked:
+            return None
+        pts = self.waypoints[first:last + 1]
+        inner = np.ones(len(pts), dtype=bool)
+        return _Run(leg_curve(pts, inner, self.params.limits), first, last)
+
+    def _leg_from(self, first: int) -> tuple[int, bool]:
+        """The stop that ends the leg from waypoint ``first`` (the next start, or the
+        next vertex that turns and is not marked), and whether the leg has a marked
+        vertex."""
+        n = len(self._xy)
         last = first + 1
         marked = False
         while last < n - 1 and last not in self._starts and (
                 last in self._marked or not self._turns_at(last)):
             marked |= last in self._marked
             last += 1
-        if not marked:
-            return None
-        pts = self.waypoints[first:last + 1]
-        inner = np.ones(len(pts), dtype=bool)
-        return _Run(leg_curve(pts, inner, self.params.limits), first, last)
+        return last, marked
+
+    def _starts_curve(self, k: int) -> bool:
+        """Waypoint k starts a leg driven as a curve (a route's or an extension's first
+        waypoint): the robot must stand there, as the curve's speed profile does."""
+        return bool(self._marked) and k in self._starts and self._leg_from(k)[1]
 
     def _speed_limit(self, x: float, y: float, v: float) -> float:
         """The largest speed [m/s] from which the robot can still brake to a stop at the
@@ -170,8 +182,11 @@ class WaypointFollower:
         heading = math.atan2(ty - y, tx - x)
         reach = lim.max_speed_mps ** 2 / (2 * lim.max_accel_mps2) + lim.max_speed_mps * p.dt_s
         for k in range(self.index, len(pts)):
-            if k + 1 >= len(pts):
-                break  # the route's end: a stop
+            if k + 1 >= len(pts) or self._starts_curve(k):
+                # The route's end, or a curve that starts from a stop there: a route's
+                # first waypoint in line with the way to it was driven through at full
+                # speed onto a curve (turtlebot3_world: off it and into a pillar).
+                break
             dx, dy = pts[k + 1][0] - pts[k][0], pts[k + 1][1] - pts[k][1]
             length = math.hypot(dx, dy)
             if length < 1e-9:
