@@ -66,33 +66,53 @@ def fine_scale(resolution_m: float) -> int:
     return max(1, math.ceil(resolution_m / FINE_PX_M - 1e-9))
 
 
-def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
-                  trajectories: list[np.ndarray]) -> FineCoverage:
-    """The reachable floor of a robot of ``radius_m`` connected to the first point of
-    any trajectory, and what disks of diameter ``width_m`` along the trajectories
-    ((t, x, y, ...) rows [s, m]) swept of it."""
+@dataclass(frozen=True)
+class FineFloor:
+    """The footprint-reachable floor on sub-pixels ``scale`` times finer than the map,
+    over the free area's bounding box with one blocked sub-pixel round it: sub-pixel
+    (i, j) is map pixel ((i - 1) / scale + top, (j - 1) / scale + left)."""
+
+    floor: np.ndarray
+    scale: int
+    top: int
+    left: int
+
+    def to_fine(self, occ: OccupancyMap, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) points [m] as continuous sub-pixel coordinates (row, col)."""
+        r, c = occ.world_to_pixel(xy[:, 0], xy[:, 1])
+        return np.column_stack([(r - self.top) * self.scale + 1,
+                                (c - self.left) * self.scale + 1])
+
+    def at_pixel_centres(self, shape: tuple[int, int]) -> np.ndarray:
+        """Map pixels (of ``shape``) whose centre's sub-pixel is floor."""
+        out = np.zeros(shape, dtype=bool)
+        s, mid = self.scale, self.scale // 2
+        centres = self.floor[1 + mid:-1:s, 1 + mid:-1:s]
+        h, w = centres.shape
+        out[self.top:self.top + h, self.left:self.left + w] = centres
+        return out
+
+
+def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray) -> FineFloor | None:
+    """The floor a robot of ``radius_m`` reaches from any of ``starts_xy`` (N, 2) [m]
+    (see the module), or None on a map without free pixels."""
     s = fine_scale(occ.resolution_m)
     px_m = occ.resolution_m / s
-    trajectories = [np.asarray(t, dtype=float) for t in trajectories if len(t)]
     rows, cols = np.nonzero(occ.free)
-    if not len(rows) or not trajectories:
-        return FineCoverage(0.0, 0.0, s)
+    if not len(rows):
+        return None
     top, left = int(rows.min()), int(cols.min())
     free = occ.free[top:int(rows.max()) + 1, left:int(cols.max()) + 1]
     # One blocked sub-pixel around the box: outside it the map is non-free or not there.
     fine = np.pad(np.repeat(np.repeat(free, s, axis=0), s, axis=1), 1)
-
-    def to_fine(traj: np.ndarray) -> np.ndarray:
-        r, c = occ.world_to_pixel(traj[:, 1], traj[:, 2])
-        return np.column_stack([(r - top) * s + 1, (c - left) * s + 1])
-
+    out = FineFloor(fine, s, top, left)
     clearance = ndimage.distance_transform_edt(fine) - 0.5  # [sub-px] to a blocked square
     feasible = clearance * px_m >= radius_m - 1e-9
     del clearance
     labels, _ = ndimage.label(feasible, structure=np.ones((3, 3), dtype=bool))
     starts = set()
-    for traj in trajectories:
-        r0, c0 = (int(v) for v in np.floor(to_fine(traj[:1])[0]))
+    for r0, c0 in np.floor(out.to_fine(occ, np.asarray(starts_xy, dtype=float).reshape(-1, 2))):
+        r0, c0 = int(r0), int(c0)
         window = labels[max(r0 - 2, 0):r0 + 3, max(c0 - 2, 0):c0 + 3]  # a start may touch
         starts.update(int(v) for v in np.unique(window[window > 0]))
     reach = np.isin(labels, sorted(starts))
@@ -102,12 +122,29 @@ def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
     # farther, and the floor's edge is where it should be on average.
     floor = ndimage.distance_transform_edt(~reach) <= radius_m / px_m + 0.5
     floor &= fine
-    swept = np.zeros(fine.shape, dtype=bool)
-    for traj in trajectories:
-        sweep_into(swept, to_fine(traj), width_m / 2 / px_m)
+    return FineFloor(floor, s, top, left)
+
+
+def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
+                  trajectories: list[np.ndarray]) -> FineCoverage:
+    """The reachable floor of a robot of ``radius_m`` connected to the first point of
+    any trajectory, and what disks of diameter ``width_m`` along the trajectories
+    ((t, x, y, ...) rows [s, m]) swept of it."""
+    s = fine_scale(occ.resolution_m)
+    px_m = occ.resolution_m / s
+    trajectories = [np.asarray(t, dtype=float) for t in trajectories if len(t)]
+    ff = fine_floor(occ, radius_m, np.array([t[0, 1:3] for t in trajectories])) \
+        if trajectories else None
+    if ff is None:
+        return FineCoverage(0.0, 0.0, s)
+    floor = ff.floor
+    paths = [ff.to_fine(occ, t[:, 1:3]) for t in trajectories]
+    swept = np.zeros(floor.shape, dtype=bool)
+    for path in paths:
+        sweep_into(swept, path, width_m / 2 / px_m)
     area = px_m * px_m
-    covered = float((floor & swept).sum()) + _edge_correction(
-        floor, swept, [to_fine(t) for t in trajectories], width_m / 2 / px_m)
+    covered = float((floor & swept).sum()) + _edge_correction(floor, swept, paths,
+                                                              width_m / 2 / px_m)
     return FineCoverage(float(floor.sum()) * area, covered * area, s)
 
 
