@@ -25,6 +25,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from fleet.coordinator.completion_book import NO_WAY_IN
 from fleet.core.choices import Rule
 from fleet.core.completion import REACH_M
 from fleet.core.cornering import flow_vertices
@@ -218,11 +219,17 @@ class AgentBrain:
         here = np.array([x, y])
         blocked = self.blocked_cells()
         static = (fl.blocked_padded, fl.reachable)
+        if self.visits and all(p[2] == NO_WAY_IN for p in self.visits):
+            # Left without the points they are driven on from: nothing leads in.
+            self.given_up[GiveUp.NO_ROUTE] += len(self.visits)
+            self.tried += [p[:2].copy() for p in self.visits]
+            self.visits = []
         while self.visits:
             points = np.array([p[:2] for p in self.visits])
             order = np.argsort(np.hypot(*(points - here).T))
             cells = self.world.cells_of(points)
-            free = [int(i) for i in order if int(cells[i]) not in blocked]
+            free = [int(i) for i in order if int(cells[i]) not in blocked
+                    and self.visits[int(i)][2] != NO_WAY_IN]
             if not free:
                 return None  # every pending point is near a peer: wait
             if self.held_by:
@@ -286,6 +293,9 @@ class AgentBrain:
                 break
             self.chain.append(p)
             last = p
+        while self.chain[-1][2] == NO_WAY_IN:
+            self.chain.pop()  # a route ends where a way out starts
+        last = self.chain[-1]
         chained = {id(p) for p in self.chain[1:]}
         self.visits = [p for p in self.visits if id(p) not in chained]
         self.tried += [p[:2].copy() for p in self.chain[1:]]

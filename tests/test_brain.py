@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SMALL_MAP
+from conftest import SMALL_MAP, shared_map
 
-from fleet.coordinator.completion_book import completion_book
+from fleet.coordinator.completion_book import NO_WAY_IN, completion_book, edge_points
 from fleet.coordinator.coverage_book import CoverageBook
 from fleet.core.completion import REACH_M
 from fleet.core.fleet_world import BODY_GUARD_M, build_world
@@ -200,3 +200,39 @@ def test_a_robot_without_a_checked_way_out_is_not_routed_through_a_wall(tmp_map)
     gr, gc = (int(v) for v in fl.lattice.world_to_pixel(1.2, 1.15))
     goal = np.array([1.2, 1.15, gr, gc])
     assert brain._route_to(here, goal, (fl.blocked_padded, hemmed)) is None
+
+
+def test_a_ring_into_a_recess_is_driven_through_from_where_it_has_a_way_in():
+    """The edge pass into a recess of hbrs_c069_lab: its vertices there have no way in
+    (``NO_WAY_IN``).  The robot sets out for a vertex that has one, drives the ring
+    through the recess and out, ends where a way out starts, and touches nothing."""
+    occ = load_map(shared_map("hbrs_c069_lab"))
+    world = build_world(occ, RobotSpec(0.15), "center")
+    points, _ = edge_points(world, world.fine_floor)
+    blind = np.flatnonzero((points[:, 2] == NO_WAY_IN)
+                           & (np.hypot(points[:, 0] - 5.5, points[:, 1] - 4.4) < 0.2))
+    run = points[points[:, 4] == points[blind[0], 4]]
+    places = points[blind, 5]
+    run = run[(run[:, 5] >= places.min() - 8) & (run[:, 5] <= places.max() + 8)]
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.visit(run)
+    start = run[0]
+    x, y = world.floor.lattice.pixel_to_world(start[2] + 0.5, start[3] + 0.5)
+    decision = brain.decide(EventKind.WAKE, 0, float(x), float(y), 1)
+    chain = np.array(brain.chain)
+    assert chain[0, 2] != NO_WAY_IN and chain[-1, 2] != NO_WAY_IN
+    assert (chain[:, 2] == NO_WAY_IN).sum() >= len(blind)
+    sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
+    st = sim.reset(0, {"robot_1": (float(x), float(y), 0.0)})["robot_1"]
+    base = RobotBase(BaseParams())
+    base.follow(1, decision.waypoints, 0, flow=decision.flow, tolerance_m=decision.tolerance_m)
+    for tick in range(1, 20_000):
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind is not None:
+            assert kind == EventKind.DONE
+            break
+        st = sim.step({"robot_1": command})["robot_1"]
+    assert not sim.collisions
+    assert np.hypot(st.x - chain[-1, 0], st.y - chain[-1, 1]) < 0.01

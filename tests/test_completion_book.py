@@ -5,9 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SMALL_MAP
+from conftest import SMALL_MAP, shared_map
 
-from fleet.coordinator.completion_book import REACH_M, CompletionBook, completion_book
+from fleet.coordinator.completion_book import (
+    NO_WAY_IN,
+    REACH_M,
+    CompletionBook,
+    completion_book,
+    edge_points,
+)
 from fleet.core.fleet_world import EDGE_CLEARANCE_M, FLEET_EDGE_MARGIN_M, build_world
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import segment_is_clear
@@ -130,3 +136,25 @@ def test_a_run_split_between_two_robots_is_led_in_across_the_split(world):
     assert book.robot_lost("robot_2", world, {"robot_1": points[0, :2]})
     places = book.points_of("robot_1")[:, 5]
     assert sorted(places.tolist()) == [0, 1, 2, 3, 4, 5]
+
+
+@pytest.fixture(scope="module")
+def recess_world():
+    return build_world(load_map(shared_map("hbrs_c069_lab")), RobotSpec(0.15), "center")
+
+
+def test_a_recess_the_lattice_misses_is_handed_out_along_its_ring(recess_world):
+    """hbrs_c069_lab has a recess at (5.5, 4.4) m that the true radius enters through a
+    gap a few centimetres wider than the robot: on map pixels no centre reaches it, on
+    the fine grid its floor is there.  Its ring is handed out: the vertices no straight
+    move reaches are driven through from their run's neighbours (origin NO_WAY_IN),
+    never at a piece's ends."""
+    world = recess_world
+    r, c = (int(v) for v in world.floor.occ.world_to_pixel(np.array(5.51), np.array(4.41)))
+    assert world.fine_floor[r, c] and not world.measured_floor[r, c]
+    points, _ = edge_points(world, world.fine_floor)
+    near = np.hypot(points[:, 0] - 5.5, points[:, 1] - 4.4) < 0.2
+    assert near.sum() >= 5 and (points[near, 2] == NO_WAY_IN).any()
+    for run in np.unique(points[:, 4]):
+        ours = points[points[:, 4] == run]
+        assert ours[0, 2] != NO_WAY_IN and ours[-1, 2] != NO_WAY_IN

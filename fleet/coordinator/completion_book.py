@@ -33,6 +33,7 @@ FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
 EDGE_JOIN_M = 1.0  # edge-pass pieces closer than this along a ring are driven as one [m]
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
+NO_WAY_IN = -1  # the origin of an edge-pass point no straight move reaches
 
 
 @dataclass
@@ -65,6 +66,13 @@ class CompletionBook:
             return
         at = {(int(self.points[i, 4]), int(self.points[i, 5])): i
               for i in range(len(self.points))}
+        # Points without a way in go with the point before them along the run (a robot
+        # reaches them only by driving on from there).
+        for i in sorted(todo, key=lambda i: (self.points[i, 4], self.points[i, 5])):
+            if self.points[i, 2] == NO_WAY_IN:
+                j = at.get((int(self.points[i, 4]), int(self.points[i, 5]) - 1))
+                if j is not None and not self.done[j]:
+                    self.owner[i] = self.owner[j]
         held: set[tuple[int, int, int]] = set()
         for i in todo:
             key = (int(self.points[i, 4]), int(self.points[i, 5]), int(self.owner[i]))
@@ -168,7 +176,7 @@ def edge_points(world: FleetWorld, missed: np.ndarray) -> tuple[np.ndarray, list
     """The edge pass's pieces that sweep ``missed`` floor (map mask) as visit rows (one
     run id per piece, places in driving order), and the pieces [lattice px].  A vertex
     whose origin (the nearest reachable lattice pixel) is not joined to it by a clear
-    straight move ends its piece there."""
+    straight move has NO_WAY_IN as its origin: it is reached along the piece only."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     pieces = needed_pieces(world.edge_runs, missed, fl.scale, cover_px,
@@ -185,16 +193,21 @@ def edge_points(world: FleetWorld, missed: np.ndarray) -> tuple[np.ndarray, list
         ok = np.array([segment_is_clear(fl.blocked_padded, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
                                         world.edge_radius_px)
                        for o, p in zip(origin, piece, strict=True)])
-        # Cut at vertices without a way in: each run of reachable vertices is a piece.
-        for run in np.split(np.arange(len(piece)), np.flatnonzero(~ok)):
-            run = run[ok[run]]
-            if len(run) < 2:
-                continue
-            x, y = world.to_xy(piece[run]).T
-            run_id = len(kept)
-            kept.append(piece[run])
-            rows += [[float(a), float(b), float(o[0]), float(o[1]), float(run_id), float(k)]
-                     for k, (a, b, o) in enumerate(zip(x, y, origin[run], strict=True))]
+        # Vertices without a way in are driven through from a neighbour that has one
+        # (their origin is NO_WAY_IN): a ring that runs into a recess of the wall
+        # narrower than the planning lattice reaches, and out again, sweeps floor no
+        # lane reaches (hbrs_c069_lab: 0.4 m^2 in three recesses).  At a piece's ends
+        # they are cut off.
+        inside = np.flatnonzero(ok)
+        if len(inside) < 2:
+            continue
+        run = np.arange(inside[0], inside[-1] + 1)
+        origin[~ok] = NO_WAY_IN
+        x, y = world.to_xy(piece[run]).T
+        run_id = len(kept)
+        kept.append(piece[run])
+        rows += [[float(a), float(b), float(o[0]), float(o[1]), float(run_id), float(k)]
+                 for k, (a, b, o) in enumerate(zip(x, y, origin[run], strict=True))]
     return np.array(rows, dtype=float).reshape(-1, COLUMNS), kept
 
 
@@ -214,11 +227,11 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
         xy = np.array(traj)[:, 1:3]
         r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
         sweep_into(swept, np.column_stack([r, c]), cover_px)
-    missed = world.measured_floor & ~swept
+    missed = world.fine_floor & ~swept
     edge, pieces = edge_points(world, missed) if edge_pass else (np.zeros((0, COLUMNS)), [])
     for piece in pieces:
         sweep_into(swept, piece / fl.scale, cover_px)
-    missed = world.measured_floor & ~swept
+    missed = world.fine_floor & ~swept
     candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
                                                 fl.clear_radius_px)
     chosen = choose_visit_points(missed, candidates / fl.scale, cover_px,

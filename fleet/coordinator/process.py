@@ -59,6 +59,9 @@ class CoordinatorProcess:
         occ = load_map(scenario.map)  # (1)
         first = scenario.start(scenario.robot_ids[0])
         self.world = build_world(occ, scenario.robot, (first[0], first[1]))
+        # What the completion needs, made now: on a large map it takes seconds, which
+        # would hold up the acks of a paced run once the cells are covered.
+        _ = self.world.fine_floor, scenario.edge_pass and self.world.edge_runs
         self.robots = scenario.robot_ids
         self.policy = CoordinatorPolicy(self.world, self.robots,
                                         {r: scenario.start(r) for r in self.robots},

@@ -15,6 +15,7 @@ import numpy as np
 from decomposition import spread_cells
 from fleet.core.coverage_grid import CoverageGrid
 from fleet.core.edge_pass import boundary_rings, clear_runs
+from fleet.core.fine_coverage import fine_floor
 from fleet.core.floor import Floor, coverage_grid, prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import shortcut_polyline
@@ -59,6 +60,21 @@ class FleetWorld:
         fl = self.floor
         return (fl.robot.radius_m - PLANNING_CLEARANCE_M + EDGE_CLEARANCE_M) / \
             fl.lattice.resolution_m
+
+    @cached_property
+    def fine_floor(self) -> np.ndarray:
+        """The map pixels whose centre lies on the floor the true radius reaches,
+        judged on the fine grid the coverage figure uses (``fleet.core.fine_coverage``).
+        On map pixels the true radius does not pass where a gap is a few centimetres
+        wider than the robot: the floor of such a recess was counted against the fleet
+        but never handed out (hbrs_c069_lab: 0.4 m^2 in three recesses)."""
+        fl = self.floor
+        radius_m = fl.robot.radius_m - PLANNING_CLEARANCE_M
+        start = self.to_xy(np.array([fl.start_px], dtype=float) + 0.5)
+        fine = fine_floor(fl.occ, radius_m, start)
+        if fine is None:
+            return self.measured_floor
+        return fine.at_pixel_centres(fl.occ.shape) | self.measured_floor
 
     @cached_property
     def edge_runs(self) -> list[np.ndarray]:
