@@ -56,7 +56,8 @@ Count = Annotated[int, msgspec.Meta(ge=0)]
 RobotId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 XY = tuple[Finite, Finite]
 Row = tuple[Finite, Finite, Finite, Finite]  # t [s], x [m], y [m], theta [rad]
-# x [m], y [m], origin row, origin col, edge run (-1: a lone point), place along the run
+# x [m], y [m], origin row, origin col (-1, -1: no straight move reaches the point; it is
+# driven to along its run only), edge run (-1: a lone point), place along the run
 VisitPoint = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
 # Sizes far above any real run's, so that a huge array is refused before it is used.
 MAX_CELLS, MAX_POINTS, MAX_ROBOTS = 4_000_000, 200_000, 256

@@ -25,9 +25,8 @@ from enum import StrEnum
 
 import numpy as np
 
-from fleet.coordinator.completion_book import NO_WAY_IN
 from fleet.core.choices import Rule
-from fleet.core.completion import REACH_M
+from fleet.core.completion import NO_WAY_IN, REACH_M
 from fleet.core.cornering import flow_vertices
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
@@ -198,7 +197,8 @@ class AgentBrain:
         """Floor-completion points to sweep once the region's cells are covered: rows
         (x [m], y [m], origin row, origin col, edge run, place; rows of 4 are lone
         points), the origin a reachable lattice pixel from which a straight move reaches
-        the point; points of one edge-pass run (run >= 0) are driven one after the other.
+        the point (NO_WAY_IN: none does, the point is driven to along its run); points
+        of one edge-pass run (run >= 0) are driven one after the other.
         A new list replaces the old one; the point the robot is driving to and the
         points it has set out for before (reached, or given up: no route, stuck on the
         way) are left out, so a re-shared list cannot send it round the same failure
@@ -207,7 +207,12 @@ class AgentBrain:
         if points.size and points.reshape(len(points), -1).shape[1] == 4:  # lone points
             points = np.column_stack([points.reshape(-1, 4), np.full(len(points), -1.0),
                                       np.zeros(len(points))])
-        visits = [np.asarray(p, dtype=float) for p in points.reshape(-1, 6)]
+        h, w = self.world.floor.reachable.shape
+        # An origin is a lattice pixel, or NO_WAY_IN on an edge-pass run; others are
+        # not the coordinator's and are dropped.
+        visits = [np.asarray(p, dtype=float) for p in points.reshape(-1, 6)
+                  if (0 <= p[2] < h and 0 <= p[3] < w)
+                  or (p[2] == NO_WAY_IN and p[3] == NO_WAY_IN and p[4] >= 0)]
         if self.tried:
             tried = np.array(self.tried)
             visits = [p for p in visits if np.hypot(*(tried - p[:2]).T).min() > REACH_M]

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP, shared_map
 
-from fleet.coordinator.completion_book import NO_WAY_IN, completion_book, edge_points
+from fleet.coordinator.completion_book import completion_book, edge_points
 from fleet.coordinator.coverage_book import CoverageBook
-from fleet.core.completion import REACH_M
+from fleet.core.completion import NO_WAY_IN, REACH_M
 from fleet.core.fleet_world import BODY_GUARD_M, build_world
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -236,3 +236,19 @@ def test_a_ring_into_a_recess_is_driven_through_from_where_it_has_a_way_in():
         st = sim.step({"robot_1": command})["robot_1"]
     assert not sim.collisions
     assert np.hypot(st.x - chain[-1, 0], st.y - chain[-1, 1]) < 0.01
+
+
+def test_visit_points_with_origins_off_the_lattice_are_dropped(world):
+    """A hand-out's origins are lattice pixels, or NO_WAY_IN on an edge-pass run; a
+    point with any other origin is not the coordinator's and is left out (routing to it
+    would index outside the lattice)."""
+    _, world = world
+    h = world.floor.reachable.shape[0]
+    x, y = world.anchor_xy(0)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.visit(np.array([[x, y, 5.0, 5.0, -1.0, 0.0],  # kept
+                          [x, y, float(h), 5.0, -1.0, 0.0],
+                          [x, y, -3.0, 5.0, 0.0, 1.0],
+                          [x, y, NO_WAY_IN, NO_WAY_IN, -1.0, 0.0],  # a lone point
+                          [x, y, NO_WAY_IN, NO_WAY_IN, 2.0, 4.0]]))  # kept
+    assert [p[2] for p in brain.visits] == [5.0, NO_WAY_IN]

@@ -8,12 +8,12 @@ import pytest
 from conftest import SMALL_MAP, shared_map
 
 from fleet.coordinator.completion_book import (
-    NO_WAY_IN,
     REACH_M,
     CompletionBook,
     completion_book,
     edge_points,
 )
+from fleet.core.completion import NO_WAY_IN
 from fleet.core.fleet_world import EDGE_CLEARANCE_M, FLEET_EDGE_MARGIN_M, build_world
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import segment_is_clear

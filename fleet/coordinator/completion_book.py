@@ -20,7 +20,12 @@ from scipy import ndimage
 
 from decomposition import DecompositionError, decompose
 from fleet.coordinator.coverage_book import distinct_cells
-from fleet.core.completion import REACH_M, choose_visit_points, completion_candidates
+from fleet.core.completion import (
+    NO_WAY_IN,
+    REACH_M,
+    choose_visit_points,
+    completion_candidates,
+)
 from fleet.core.edge_pass import needed_pieces
 from fleet.core.fleet_world import FleetWorld
 from fleet.core.footprint import coverage_radius_px
@@ -33,7 +38,6 @@ FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
 EDGE_JOIN_M = 1.0  # edge-pass pieces closer than this along a ring are driven as one [m]
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
-NO_WAY_IN = -1  # the origin of an edge-pass point no straight move reaches
 
 
 @dataclass

@@ -32,6 +32,7 @@ from fleet.core.geometry import segment_is_clear
 from fleet.core.metrics import swept_mask
 
 REACH_M = 0.03  # a robot centre this close to a visit point has visited it [m]
+NO_WAY_IN = -1  # the origin of an edge-pass point no straight move reaches (fleet completion)
 
 
 @numba.njit(cache=True)
