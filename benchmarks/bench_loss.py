@@ -9,7 +9,8 @@ fault) and the others finish the floor; with ``--agent`` its agent is killed ins
 ``--lag`` sim seconds later, as a SIGKILL and a lapsed liveliness token are on the
 bus).  Prints one markdown row per run: how it ended, makespan [sim s], coverage of
 the footprint-reachable floor recomputed by the tests' independent checker (pixel
-centres), collisions.
+centres), the 1 cm grid's coverage of the floor the lost body does not occupy or wall
+off (``fleet.core.fine_coverage``, the body where its trajectory ends), collisions.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the checker
 from test_fleet_loop import recomputed_coverage, run_with_agent_killed
 
+from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -51,8 +53,9 @@ def main() -> None:
     occ = load_map(args.map)
     world = build_world(occ, RobotSpec(0.15), "center")
     starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, args.robots))}
-    print("| map | lost | what | at s | end | makespan s | recomputed coverage % | collisions |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| map | lost | what | at s | end | makespan s | recomputed coverage % | "
+          "1 cm coverage % of the floor the body leaves | collisions |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for victim in [args.only] if args.only else starts:
         for at in moments:
             if args.agent:
@@ -63,9 +66,13 @@ def main() -> None:
                                 SimConfig(faults=(Fault(victim, at, "die"),)))
                 result = run_fleet(world, sim, starts, max_sim_s=5000)
                 end = "complete" if result.completed else "not complete"
+            trajs = list(result.trajectories.values())
+            body = result.trajectories[victim][-1:, 1:3]
+            fine = fine_coverage(occ, 0.15, 0.3, trajs, body)
             print(f"| {args.map.stem} | {victim} | {'agent' if args.agent else 'body'} | "
                   f"{at:g} | {end} | {result.makespan_s:.0f} | "
-                  f"{recomputed_coverage(occ, result):.2f} | {result.collisions} |", flush=True)
+                  f"{recomputed_coverage(occ, result):.2f} | {fine.coverage_pct:.2f} | "
+                  f"{result.collisions} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,31 @@ def test_an_unreachable_room_is_no_floor(tmp_map):
     assert one.floor_m2 == pytest.approx(38 * 40 * 0.0025 - (4 - math.pi) * 0.0225, rel=1e-2)
 
 
+def test_a_lost_body_takes_its_disk_and_what_it_walls_off(tmp_map):
+    """A body in the open takes its footprint's disk from the floor; a body in the
+    0.4 m door between two rooms takes the other room too (the floor others reach)."""
+    occ = room(tmp_map, 40, 60)
+    x0, y0 = (float(v) for v in occ.pixel_to_world(np.array(22.0), np.array(12.0)))
+    start = np.array([[0.0, x0, y0, 0.0]])
+    bx, by = (float(v) for v in occ.pixel_to_world(np.array(22.0), np.array(40.0)))
+    free = fine_coverage(occ, 0.15, 0.3, [start])
+    body = fine_coverage(occ, 0.15, 0.3, [start], np.array([[bx, by]]))
+    assert free.floor_m2 - body.floor_m2 == pytest.approx(math.pi * 0.15 ** 2, rel=0.03)
+    grey = np.zeros((44, 84), dtype=np.uint8)
+    grey[2:42, 2:40] = 254
+    grey[2:42, 44:82] = 254
+    grey[18:26, 40:44] = 254  # a 0.4 m door
+    occ = load_map(tmp_map(grey))
+    x, y = (float(v) for v in occ.pixel_to_world(np.array(22.0), np.array(20.0)))
+    dx, dy = (float(v) for v in occ.pixel_to_world(np.array(22.0), np.array(42.0)))
+    start = np.array([[0.0, x, y, 0.0]])
+    both = fine_coverage(occ, 0.15, 0.3, [start])
+    blocked = fine_coverage(occ, 0.15, 0.3, [start], np.array([[dx, dy]]))
+    one_room = 38 * 40 * 0.0025 - (4 - math.pi) * 0.0225
+    assert both.floor_m2 > 1.9 * one_room
+    assert blocked.floor_m2 == pytest.approx(one_room, rel=0.03)
+
+
 @pytest.fixture(scope="module")
 def fleet_run():
     occ = load_map(SMALL_MAP)

@@ -93,9 +93,12 @@ class FineFloor:
         return out
 
 
-def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray) -> FineFloor | None:
+def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray,
+               bodies_xy: np.ndarray | None = None) -> FineFloor | None:
     """The floor a robot of ``radius_m`` reaches from any of ``starts_xy`` (N, 2) [m]
-    (see the module), or None on a map without free pixels."""
+    (see the module), or None on a map without free pixels.  ``bodies_xy`` (M, 2) [m]:
+    robots lost where they stand, disks of ``radius_m`` that are obstacles like the
+    walls (the floor under them and what they wall off is not the others' to reach)."""
     s = fine_scale(occ.resolution_m)
     px_m = occ.resolution_m / s
     rows, cols = np.nonzero(occ.free)
@@ -106,6 +109,10 @@ def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray) -> Fin
     # One blocked sub-pixel around the box: outside it the map is non-free or not there.
     fine = np.pad(np.repeat(np.repeat(free, s, axis=0), s, axis=1), 1)
     out = FineFloor(fine, s, top, left)
+    if bodies_xy is not None and len(bodies_xy):
+        rr, cc = np.ogrid[:fine.shape[0], :fine.shape[1]]
+        for r0, c0 in out.to_fine(occ, np.asarray(bodies_xy, dtype=float).reshape(-1, 2)):
+            fine[(rr + 0.5 - r0) ** 2 + (cc + 0.5 - c0) ** 2 <= (radius_m / px_m) ** 2] = False
     clearance = ndimage.distance_transform_edt(fine) - 0.5  # [sub-px] to a blocked square
     feasible = clearance * px_m >= radius_m - 1e-9
     del clearance
@@ -126,15 +133,17 @@ def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray) -> Fin
 
 
 def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,
-                  trajectories: list[np.ndarray]) -> FineCoverage:
+                  trajectories: list[np.ndarray],
+                  bodies_xy: np.ndarray | None = None) -> FineCoverage:
     """The reachable floor of a robot of ``radius_m`` connected to the first point of
     any trajectory, and what disks of diameter ``width_m`` along the trajectories
-    ((t, x, y, ...) rows [s, m]) swept of it."""
+    ((t, x, y, ...) rows [s, m]) swept of it; with ``bodies_xy`` (lost robots where
+    they stand [m]), the floor their bodies do not occupy or wall off."""
     s = fine_scale(occ.resolution_m)
     px_m = occ.resolution_m / s
     trajectories = [np.asarray(t, dtype=float) for t in trajectories if len(t)]
-    ff = fine_floor(occ, radius_m, np.array([t[0, 1:3] for t in trajectories])) \
-        if trajectories else None
+    ff = fine_floor(occ, radius_m, np.array([t[0, 1:3] for t in trajectories]),
+                    bodies_xy) if trajectories else None
     if ff is None:
         return FineCoverage(0.0, 0.0, s)
     floor = ff.floor
