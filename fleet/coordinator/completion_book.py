@@ -36,7 +36,11 @@ from fleet.core.metrics import sweep_into
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
-EDGE_JOIN_M = 1.0  # edge-pass pieces closer than this along a ring are driven as one [m]
+# Edge-pass pieces closer than this along a ring are driven as one [m]: a transit
+# between them (a route off the wall and back, its stops and turns) costs more than
+# driving on along the ring (1 -> 2 m: makespans -1 to -10 % on five of eight maps,
+# within 0.2 % on the others; coverage within 0.17 pp).
+EDGE_JOIN_M = 2.0
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
 
 
