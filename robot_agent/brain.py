@@ -280,28 +280,17 @@ class AgentBrain:
             return route
         fl = self.world.floor
         blocked_padded = self.lattice[0]
-        own = {int(p[5]): p for p in self.visits if p[4] == goal[4]}
-        # A ring handed out whole repeats its first point as its last place: the run
-        # goes on across that seam, so that it is driven round in one go from anywhere.
-        seam = max([*own, int(goal[5])])
-        alias = own.pop(seam, None) if seam > 1 and 0 in {*own, int(goal[5])} else None
-        first = own.get(0, goal)
-        if alias is not None and np.hypot(*(alias[:2] - first[:2])) > 1e-6:
-            own[seam], alias = alias, None  # an open run
-        start = 0 if alias is not None and int(goal[5]) == seam else int(goal[5])
+        place = {int(p[5]): k for k, p in enumerate(self.visits) if p[4] == goal[4]}
         ways = []
         for step in (1, -1):
-            run, at = [], start + step
-            while True:
-                if alias is not None:
-                    at %= seam
-                if at == start or at not in own:
-                    break
-                run.append(own[at])
+            run, at = [], int(goal[5]) + step
+            while at in place:
+                run.append(place[at])
                 at += step
             ways.append(run)
         last = goal
-        for p in max(ways, key=len):
+        for k in max(ways, key=len):
+            p = self.visits[k]
             a = np.array(fl.lattice.world_to_pixel(last[0], last[1]), dtype=float)
             b = np.array(fl.lattice.world_to_pixel(p[0], p[1]), dtype=float)
             if int(self.world.cell_of(p[0], p[1])) in blocked or not segment_is_clear(
@@ -313,8 +302,6 @@ class AgentBrain:
             self.chain.pop()  # a route ends where a way out starts
         last = self.chain[-1]
         chained = {id(p) for p in self.chain[1:]}
-        if alias is not None and any(int(p[5]) == 0 for p in self.chain):
-            chained.add(id(alias))  # the seam's other copy is the same point
         self.visits = [p for p in self.visits if id(p) not in chained]
         self.tried += [p[:2].copy() for p in self.chain[1:]]
         self.pending_resume = (int(last[2]), int(last[3]))

@@ -3,8 +3,6 @@ a lost body's cells."""
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 from conftest import SMALL_MAP, shared_map
@@ -136,8 +134,11 @@ def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
     anchors = world.to_xy(world.grid.anchors)
     rows = {"robot_1": [(float(k), x, y, 0.0) for k, (x, y) in enumerate(anchors)]}
     points = completion_book(world, rows, ["robot_1"]).points
+    # An open run: half a ring (one handed out whole repeats its first point last, and
+    # one entered in its middle is driven to that seam; the rest is another trip).
     run = points[points[:, 4] == points[0, 4]]
-    assert len(run) >= 5
+    run = run[:max(len(run) // 2, min(len(run), 5))]
+    assert len(run) >= 5 and not np.allclose(run[0, :2], run[-1, :2])
     brain = AgentBrain(world, "robot_1", rank=0)
     brain.assign([], 1)  # no cells: straight to the completion points
     brain.visit(run)
@@ -147,16 +148,8 @@ def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
     decision = brain.decide(EventKind.WAKE, 0, st.x, st.y, 1)
     assert decision.tolerance_m == VISIT_TOLERANCE_M
     route = decision.waypoints
-    # All of the run, in its order (a ring handed out whole, its first point repeated
-    # last, is driven round from where it is entered, the repeat once).
-    closed = bool(np.allclose(run[0, :2], run[-1, :2]))
-    n = len(run) - 1 if closed else len(run)
-    places = [int(p[5]) % n for p in brain.chain]
-    assert sorted(places) == list(range(n))
-    steps = {(b - a) % n for a, b in itertools.pairwise(places)}
-    assert steps in ({1}, {n - 1})
-    along = [int(np.argmin(np.hypot(*(route - p[:2]).T))) for p in brain.chain]
-    assert along == sorted(along)
+    along = [int(np.argmin(np.hypot(*(route - p[:2]).T))) for p in run]
+    assert len(run) == len(brain.chain) and along == sorted(along)  # all, in order
     base = RobotBase(BaseParams())
     base.follow(1, route, 0, flow=decision.flow, tolerance_m=decision.tolerance_m)
     passed = np.full(len(run), np.inf)
@@ -177,10 +170,9 @@ def test_a_brain_drives_an_edge_pass_run_in_one_route_along_the_wall(world):
     brain.visit(run)
     brain.decide(EventKind.WAKE, 0, float(origin[0]), float(origin[1]), 1)
     half = len(run) // 2
-    chain = [int(p[5]) for p in brain.chain]
     brain.decide(EventKind.BLOCKED, 10, float(run[half, 0]), float(run[half, 1]), 2, 1)
     again = sorted(int(p[5]) for p in [*brain.visits, *brain.chain] if p[4] == run[0, 4])
-    assert again == sorted(chain[chain.index(half) + 1:])
+    assert again == list(range(half + 1, len(run)))
     # Held up by a body: its intents say the cell it stands on (its peers' routes keep
     # off it), and the cells of the points just ahead are left a while.
     x, y = float(run[half, 0]), float(run[half, 1])
