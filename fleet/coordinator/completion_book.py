@@ -36,11 +36,10 @@ from fleet.core.metrics import sweep_into
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
-# Edge-pass pieces closer than this along a ring are driven as one [m]: a transit
-# between them (a route off the wall and back, its stops and turns) costs more than
-# driving on along the ring (1 -> 2 m: makespans -1 to -10 % on five of eight maps,
-# within 0.2 % on the others; coverage within 0.17 pp).
-EDGE_JOIN_M = 2.0
+# Edge-pass pieces closer than this along a ring are driven as one [m].  2 m took 1-10 %
+# off the makespan on eight of twelve maps, but willow_garage's run had not ended after
+# 33 min of wall time (12 min at 1 m): left at 1 m until that is understood.
+EDGE_JOIN_M = 1.0
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
 
 
