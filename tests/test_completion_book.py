@@ -82,6 +82,26 @@ def test_a_lost_robots_points_go_to_the_others(world):
     assert not book.robot_lost("robot_2", world, here)  # nothing left to hand over
 
 
+@pytest.mark.parametrize("body", [(0.87, -2.06), (0.6, -1.2), (-1.2, 0.9)])
+def test_the_floor_round_a_lost_body_goes_to_points_clear_of_it(world, body):
+    """No point lies under a lost body (closer than two radii and a guard), and the
+    floor 0.40-0.50 m from its centre, which robots clear of it reach, is handed out:
+    points were once chosen there and dropped afterwards, with the floor they were to
+    sweep (turtlebot3_world, a robot lost at 10 s beside a wall: 0.37 m^2 missed; this
+    ring was 72-88 % within a point's reach then)."""
+    far = world.anchors_xy[np.argmax(np.hypot(*(world.anchors_xy - body).T))]
+    rows = {"robot_1": [(0.0, *far, 0.0), (0.05, *far, 0.0)]}  # the floor is missed
+    book = completion_book(world, rows, ["robot_1"], (body,))
+    points = book.points[:, :2]
+    assert not world.under_body(points, body).any()
+    r, c = np.nonzero(world.fine_floor)
+    floor = np.column_stack(world.floor.occ.pixel_to_world(r, c))
+    gap = np.hypot(*(floor - body).T)
+    ring = floor[(gap > 0.40) & (gap < 0.50)]
+    reach = np.hypot(*(ring[:, None, :] - points[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+    assert (reach <= 0.15).mean() >= 0.9
+
+
 def test_the_walls_missed_come_first_as_edge_pass_runs(world):
     """With only the cells' anchors driven, the floor along the walls is missed: it is
     handed out as runs of points on the edge pass (consecutive places, a few millimetres

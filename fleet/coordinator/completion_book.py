@@ -179,15 +179,20 @@ def as_visit_rows(points) -> np.ndarray:
     return points.reshape(-1, COLUMNS)
 
 
-def edge_points(world: FleetWorld, missed: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+def edge_points(world: FleetWorld, missed: np.ndarray,
+                bodies: tuple[tuple[float, float], ...] = ()
+                ) -> tuple[np.ndarray, list[np.ndarray]]:
     """The edge pass's pieces that sweep ``missed`` floor (map mask) as visit rows (one
     run id per piece, places in driving order), and the pieces [lattice px].  A vertex
     whose origin (the nearest reachable lattice pixel) is not joined to it by a clear
-    straight move has NO_WAY_IN as its origin: it is reached along the piece only."""
+    straight move has NO_WAY_IN as its origin: it is reached along the piece only.  A
+    piece is cut where it passes under a lost body (``bodies`` [m], see
+    ``FleetWorld.under_body``)."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     pieces = needed_pieces(world.edge_runs, missed, fl.scale, cover_px,
                            EDGE_JOIN_M / fl.lattice.resolution_m)
+    pieces = [part for piece in pieces for part in _clear_of_bodies(world, piece, bodies)]
     if not pieces:
         return np.zeros((0, COLUMNS)), []
     _, (ir, ic) = ndimage.distance_transform_edt(~fl.reachable, return_indices=True)
@@ -218,13 +223,29 @@ def edge_points(world: FleetWorld, missed: np.ndarray) -> tuple[np.ndarray, list
     return np.array(rows, dtype=float).reshape(-1, COLUMNS), kept
 
 
+def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
+                     bodies: tuple[tuple[float, float], ...]) -> list[np.ndarray]:
+    """The parts of a piece [lattice px] whose vertices are not under any of ``bodies``."""
+    under = np.zeros(len(piece), dtype=bool)
+    for xy in bodies:
+        under |= world.under_body(world.to_xy(piece), xy)
+    if not under.any():
+        return [piece]
+    cuts = np.flatnonzero(np.diff(np.concatenate([[True], under, [True]]).astype(np.int8)))
+    return [piece[a:b] for a, b in zip(cuts[::2], cuts[1::2], strict=True) if b - a >= 2]
+
+
 def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
                     bodies: tuple[tuple[float, float], ...] = (),
                     edge_pass: bool = True) -> CompletionBook:
     """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as edge
     pass pieces (unless not ``edge_pass``) and lone visit points (see the module),
     shared among the ``alive`` robots where they stand (see ``share_points``); none
-    under a lost robot's body (``bodies``: where they stand [m])."""
+    under a lost robot's body (``bodies``: where they stand [m]).  The floor round a
+    body is left to the points that can be driven: a piece is cut at the body and
+    no candidate under it is chosen, so the floor it would have swept goes to others
+    (turtlebot3_world, a robot lost at 10 s beside a wall: 0.37 m^2 round it missed
+    when the points chosen there were dropped afterwards)."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     swept = np.zeros(fl.occ.shape, dtype=bool)
@@ -235,12 +256,16 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
         r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
         sweep_into(swept, np.column_stack([r, c]), cover_px)
     missed = world.fine_floor & ~swept
-    edge, pieces = edge_points(world, missed) if edge_pass else (np.zeros((0, COLUMNS)), [])
+    edge, pieces = edge_points(world, missed, bodies) if edge_pass else \
+        (np.zeros((0, COLUMNS)), [])
     for piece in pieces:
         sweep_into(swept, piece / fl.scale, cover_px)
     missed = world.fine_floor & ~swept
     candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
                                                 fl.clear_radius_px)
+    for xy in bodies:
+        clear = ~world.under_body(world.to_xy(candidates), xy)
+        candidates, origins = candidates[clear], origins[clear]
     chosen = choose_visit_points(missed, candidates / fl.scale, cover_px,
                                  FLEET_MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2)
     robots = sorted(rows)
@@ -251,8 +276,6 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
         origin = origins[int(index)]
         points.append([float(x), float(y), origin[0], origin[1], -1.0, 0.0])
     points = np.concatenate([edge, np.array(points, dtype=float).reshape(-1, COLUMNS)])
-    for xy in bodies:
-        points = points[~world.under_body(points[:, :2], xy)]
     if not alive:
         return CompletionBook(robots, points[:0], np.zeros(0))
     here = {r: np.array(rows[r][-1][1:3]) for r in alive}
