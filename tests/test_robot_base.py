@@ -178,3 +178,25 @@ def test_a_person_walking_across_the_lane_is_never_touched(room, person_x):
     events, _ = drive(sim, {"a": base}, 600)
     assert not sim.collisions
     assert [k for _, _, k in events] == [EventKind.DONE]
+
+
+@pytest.mark.parametrize("angle_deg", [28, 35, 42, 50])
+@pytest.mark.parametrize("lead_m", [-0.05, 0.0, 0.05])
+def test_two_robots_whose_routes_cross_never_touch(room, angle_deg, lead_m):
+    """Two robots at full speed on straight routes that cross at 28-50 degrees, due at
+    the crossing together: each sees the other off to the side (beyond +-60 degrees)
+    all the way; they once drove on until they touched.  Now they hold, or one passes
+    first, and they never come closer than two radii."""
+    a = np.radians(angle_deg)
+    cross = np.array([3.0, 2.0])
+    way_b = np.array([np.cos(a), -np.sin(a)])
+    start_a, start_b = cross - [2.0, 0.0], cross - (2.0 + lead_m) * way_b
+    sim = Simulator(room, {"a": SimRobot(), "b": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (*start_a, 0.0), "b": (*start_b, -a)})
+    bases = {"a": RobotBase(), "b": RobotBase()}
+    bases["a"].follow(1, (cross + np.array([1.5, 0.0]))[None, :], tick=0)
+    bases["b"].follow(1, (cross + 1.5 * way_b)[None, :], tick=0)
+    events, _ = drive(sim, bases, 400)
+    assert not sim.collisions
+    assert {k for _, _, k in events} <= {EventKind.DONE, EventKind.BLOCKED}
+    assert len(events) == 2  # each ends its route, or gives it up as blocked

@@ -8,7 +8,8 @@ safety, and reports what happened:
 * ``DONE``: the last waypoint of the route is reached (within the controller's 2 cm);
 * ``BLOCKED``: a body has held the robot (``holds``: one ahead, +-60 degrees, its
   surface closer than the guard plus the robot's braking distance plus what the body
-  closes in while the robot stops; or one in front, +-90 degrees, touching-close) for
+  closes in while the robot stops; one off to the side whose way crosses the robot's
+  within its stopping time; or one in front, +-90 degrees, touching-close) for
   longer than ``stuck_ticks``; the route is dropped;
 * ``STUCK``: no progress along the route (towards its current waypoint) for
   ``stuck_ticks``; the route is dropped;
@@ -41,6 +42,9 @@ GUARD_M = 0.06  # free space kept in front of a robot towards another body [m]
 AHEAD_RAD = math.pi / 3  # a body within this bearing of the heading is ahead [rad]
 SIDE_GAP_M = 0.02  # a body in front (+-90 degrees) this close holds the robot [m]
 JUMP_M = 0.1  # a reading that moved farther than this in a tick is another body [m]
+CROSS_GAP_M = 0.03  # a body off to the side holds the robot if it would come this close [m]
+CROSS_AHEAD_S = 0.5  # ... within this and the robot's stopping time [s]
+CROSS_MOVING_MPS = 0.05  # ... and moves at least this fast [m/s]
 
 
 class EventKind(StrEnum):
@@ -133,9 +137,10 @@ class RobotBase:
         from driving on: within +-60 degrees ahead and closer than the guard plus what
         the robot needs to stop, counting the distance the body closes in meanwhile
         (its approach over the last tick, ``before`` holding that tick's readings,
-        beyond what the robot's own motion explains); or touching-close anywhere in
-        front (+-90 degrees: SIDE_GAP_M plus a tick of travel), where driving on would
-        brush a person walking in from the side."""
+        beyond what the robot's own motion explains); off to the side (60-90 degrees)
+        when it moves across the robot's way (``_crossing``); or touching-close anywhere
+        in front (+-90 degrees: SIDE_GAP_M plus a tick of travel), where driving on
+        would brush a person walking in from the side."""
         p = self.params
         limits = p.controller.limits
         dt = p.controller.dt_s
@@ -144,16 +149,41 @@ class RobotBase:
         along = math.cos(math.atan2(dy, dx) - theta)
         if along > 0 and d - p.radius_m < SIDE_GAP_M + abs(v) * dt:
             return True
-        if along <= math.cos(AHEAD_RAD):
+        if along <= 0:
             return False
+        stop_s = abs(v) / limits.max_accel_mps2 + dt
         approach = 0.0
         if before:
             px, py = min(before, key=lambda b: math.hypot(b[0] - dx, b[1] - dy))
-            if math.hypot(px - dx, py - dy) < JUMP_M:  # the same body a tick ago
+            if math.hypot(px - dx, py - dy) >= JUMP_M:  # another body than a tick ago
+                before = ()
+            else:
                 approach = max((math.hypot(px, py) - d) / dt - v * along, 0.0)
-        stop_s = abs(v) / limits.max_accel_mps2 + dt
+        if along <= math.cos(AHEAD_RAD):
+            return bool(before) and self._crossing(theta, v, offset, (px, py))
         braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * dt
         return bool(d < p.radius_m + p.guard_m + braking + approach * stop_s)
+
+    def _crossing(self, theta: float, v: float, offset: tuple[float, float],
+                  before: tuple[float, float]) -> bool:
+        """A moving body off to the side (its surface at ``offset`` [m], ``before`` a
+        tick ago) holds the robot if, both going on as they go, it would come within
+        CROSS_GAP_M of touching before the robot could stop, and the robot is off to
+        the side for it too (a robot that has this one ahead holds for it instead).
+        Two robots whose routes crossed at 28-50 degrees each saw the other off to the
+        side until they touched (turtlebot3_world, two robots in the completion)."""
+        p = self.params
+        dt = p.controller.dt_s
+        (dx, dy), (px, py) = offset, before
+        ux, uy = (dx - px) / dt, (dy - py) / dt  # the reading's motion [m/s]
+        bx, by = ux + v * math.cos(theta), uy + v * math.sin(theta)  # the body's own
+        if math.hypot(bx, by) < CROSS_MOVING_MPS:
+            return False
+        if math.cos(math.atan2(-dy, -dx) - math.atan2(by, bx)) > math.cos(AHEAD_RAD):
+            return False
+        stop_s = abs(v) / p.controller.limits.max_accel_mps2 + dt
+        t = min(max(-(dx * ux + dy * uy) / (ux * ux + uy * uy), 0.0), stop_s + CROSS_AHEAD_S)
+        return math.hypot(dx + ux * t, dy + uy * t) < p.radius_m + CROSS_GAP_M
 
     def _held(self, theta: float, v: float) -> bool:
         return any(self.holds(theta, v, b, self.last_readings) for b in self.readings)
