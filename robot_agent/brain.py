@@ -48,6 +48,7 @@ LEAVE_PX = 0.25  # see AgentBrain._way_out
 BLOCKED_AVOID_M = 0.7  # pending points this close to a robot held up are avoided a while [m]
 HELD_BY_M = 1.0  # peers whose cells are this close to a robot held up are routed round [m]
 HELD_TRIES = 8  # pending points tried for a route round them
+MAX_STRIKES = 3  # routes to a visit point held up on the way before it is given up
 LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
 # A completion route's stops are reached this closely: leaving a stop from farther back
 # cuts the next leg towards the wall (2 cm, the base's own tolerance, cut 5 mm into an
@@ -100,9 +101,20 @@ class Decision:
 
 @dataclass
 class PeerView:
+    """A peer as its last intent told: its cell, the cell it heads for, its rank, and
+    where it stood [m] (NaN when not told)."""
+
     cell: int
     heading_to: int
     rank: int
+    x: float = math.nan
+    y: float = math.nan
+
+    def xy(self, world: FleetWorld) -> tuple[float, float]:
+        """Where the peer stands [m]: as told, else its cell's anchor."""
+        if math.isfinite(self.x) and math.isfinite(self.y):
+            return (self.x, self.y)
+        return tuple(float(v) for v in world.anchor_xy(self.cell))
 
 
 @dataclass
@@ -136,7 +148,8 @@ class AgentBrain:
         self.peers: dict[str, PeerView] = {}
         self.bodies: dict[str, np.ndarray] = {}  # lost robots: the cells their body blocks
         self.body_xy: dict[str, tuple[float, float]] = {}  # and where they stand [m]
-        self.held_by: dict[int, int] = {}  # cells of peers that held a route up -> ticks
+        self.held_by: dict[str, int] = {}  # peers that held a route up -> ticks
+        self.strikes: dict[tuple[float, float], int] = {}  # held-up routes per visit point
         # (blocked_padded, reachable) of the lattice, lost bodies included: what routes
         # to visit points are planned and checked on.
         fl = self.world.floor
@@ -170,11 +183,12 @@ class AgentBrain:
         ids = np.asarray(cells, dtype=np.int64)
         self.known_covered[ids[(ids >= 0) & (ids < len(self.known_covered))]] = True
 
-    def peer(self, robot: str, cell: int, heading_to: int, rank: int) -> None:
-        """What this robot knows of a peer: its cell, the cell it heads for and its rank
-        (lower goes first)."""
+    def peer(self, robot: str, cell: int, heading_to: int, rank: int,
+             x: float = math.nan, y: float = math.nan) -> None:
+        """What this robot knows of a peer: its cell, the cell it heads for, its rank
+        (lower goes first) and where it stands (x, y) [m]."""
         if robot != self.robot:
-            self.peers[robot] = PeerView(cell, heading_to, rank)
+            self.peers[robot] = PeerView(cell, heading_to, rank, x, y)
 
     def peer_back(self, robot: str) -> None:
         """A lost peer takes part again: its body is a robot again (its intents say
@@ -222,7 +236,10 @@ class AgentBrain:
         """A collision-free route [m] to the nearest pending visit point, or None."""
         fl = self.world.floor
         here = np.array([x, y])
-        blocked = self.blocked_cells()
+        # A lost body's cells hold floor beyond it: its disk is in the lattice the
+        # routes are checked on (turtlebot3_world, a robot lost beside a wall: points
+        # 0.4 m from its centre waited out as if a peer parked there).
+        blocked = self.blocked_cells(bodies=False)
         static = (fl.blocked_padded, fl.reachable)
         if self.visits and all(p[2] == NO_WAY_IN for p in self.visits):
             # Left without the points they are driven on from: nothing leads in.
@@ -257,10 +274,13 @@ class AgentBrain:
                             ) -> np.ndarray | None:
         """A route [m] to the nearest of the first HELD_TRIES pending points (indices
         ``free``, nearest first) that keeps clear of the peers that held this robot up
-        (``held_by``: routed round as standing bodies at their cells' anchors), or None.
-        Two robots facing each other in a passage otherwise re-route into each other."""
+        (``held_by``: routed round as standing bodies where they stand), or None.  Two
+        robots facing each other in a passage otherwise re-route into each other; round
+        their cells' anchors, up to 0.2 m off, a route could still lead through the
+        peer (turtlebot3_world, a robot lost in the completion: two robots held each
+        other up for 150 s, giving up a point each time)."""
         bodies = list(self.body_xy.values()) + [
-            tuple(float(v) for v in self.world.anchor_xy(c)) for c in self.held_by]
+            self.peers[r].xy(self.world) for r in self.held_by if r in self.peers]
         around = self.world.lattice_with_bodies(bodies)
         for i in free[:HELD_TRIES]:
             goal = self.visits[i]
@@ -322,22 +342,29 @@ class AgentBrain:
         return np.column_stack(self.world.floor.lattice.world_to_pixel(xy[:, 0], xy[:, 1]))
 
     def _give_back(self, x: float, y: float) -> None:
-        """A route along an edge-pass run given up at (x, y) [m]: its points after the one
-        nearest to the robot go back to the pending points; that one stays given up, so
-        that two robots that hold each other up do not try the same point for ever."""
-        if len(self.chain) < 2:
-            self.chain = []
+        """A route to visit points given up at (x, y) [m]: its points after the one
+        nearest to the robot go back to the pending points.  That one stays given up
+        when the robot was held by it (within BLOCKED_AVOID_M) or has been held on its
+        way to it MAX_STRIKES times, so that two robots that hold each other up do not
+        try the same point for ever; held far from it, on the way, it goes back too
+        (a robot held at the start of its route gave up a pillar's ring point by point,
+        turtlebot3_world, 84 points)."""
+        if not self.chain:
             return
         gaps = np.hypot(*(np.array([p[:2] for p in self.chain]) - [x, y]).T)
-        back = self.chain[int(np.argmin(gaps)) + 1:]
+        k = int(np.argmin(gaps))
+        key = (round(float(self.chain[k][0]), 3), round(float(self.chain[k][1]), 3))
+        self.strikes[key] = self.strikes.get(key, 0) + 1
+        if gaps[k] > BLOCKED_AVOID_M and self.strikes[key] < MAX_STRIKES:
+            back = self.chain[k:]
+        else:
+            back = self.chain[k + 1:]
+        self.chain = []
         if not back:
-            self.chain = []
             return
         self.visits = back + self.visits
-        keep = [t for t in self.tried
-                if np.hypot(*(np.array([p[:2] for p in back]) - t).T).min() > 1e-9]
-        self.tried = keep
-        self.chain = []
+        returned = np.array([p[:2] for p in back])
+        self.tried = [t for t in self.tried if np.hypot(*(returned - t).T).min() > 1e-9]
 
     def _route_to(self, here: np.ndarray, goal: np.ndarray,
                   lattice: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
@@ -439,14 +466,15 @@ class AgentBrain:
     def targets(self) -> np.ndarray:
         return self.mine & ~self.known_covered
 
-    def blocked_cells(self, avoided: bool = True) -> set[int]:
+    def blocked_cells(self, avoided: bool = True, bodies: bool = True) -> set[int]:
         """Cells this robot may not move into now: peers' cells, the cells that peers with
-        priority (lower rank) head for, their edge neighbours and (``avoided``) cells it
-        gave up on.  Agents are asked in rank order within a tick, so a robot always knows
-        where the others set out to; a peer without priority that is in the way is the
-        robot base's business (it holds, then reports blocked).  Blocking every peer's
-        target whatever its rank was tried: a robot could then wait for good behind an
-        idle one (intel_lab, 8 robots: stalled with one cell left)."""
+        priority (lower rank) head for, their edge neighbours, (``bodies``) the cells lost
+        bodies stand on and (``avoided``) cells it gave up on.  Agents are asked in rank
+        order within a tick, so a robot always knows where the others set out to; a peer
+        without priority that is in the way is the robot base's business (it holds, then
+        reports blocked).  Blocking every peer's target whatever its rank was tried: a
+        robot could then wait for good behind an idle one (intel_lab, 8 robots: stalled
+        with one cell left)."""
         blocked: set[int] = set()
         for p in self.peers.values():
             for c in (p.cell, *([p.heading_to] if p.rank < self.rank else [])):
@@ -454,7 +482,7 @@ class AgentBrain:
                     blocked.add(c)
                     # Edge neighbours (E, N, W, S): their anchors are closer than 2 radii.
                     blocked.update(int(m) for m in self.world.grid.neighbours[c, ::2] if m >= 0)
-        for cells in self.bodies.values():
+        for cells in self.bodies.values() if bodies else ():
             blocked.update(int(c) for c in cells)
         if avoided:
             blocked.update(self.avoid)
@@ -719,10 +747,9 @@ class AgentBrain:
         near = np.hypot(*(points - [x, y]).T) < BLOCKED_AVOID_M
         for cell in set(self.world.cells_of(points[near]).tolist()) - {-1}:
             self.avoid[int(cell)] = 10 * self.stuck_ticks
-        for p in self.peers.values():
-            if p.cell >= 0 and float(np.hypot(*(self.world.anchor_xy(p.cell) - [x, y]))) < \
-                    HELD_BY_M:
-                self.held_by[p.cell] = 10 * self.stuck_ticks
+        for r, p in self.peers.items():
+            if p.cell >= 0 and math.dist(p.xy(self.world), (x, y)) < HELD_BY_M:
+                self.held_by[r] = 10 * self.stuck_ticks
 
     def _abandon_move(self) -> None:
         """The base gave the move up (e.g. a body in the way): avoid its cell a while."""

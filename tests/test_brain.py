@@ -15,7 +15,7 @@ from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
-from robot_agent.brain import BLOCKED_AVOID_M, VISIT_TOLERANCE_M, AgentBrain
+from robot_agent.brain import BLOCKED_AVOID_M, MAX_STRIKES, VISIT_TOLERANCE_M, AgentBrain
 
 
 @pytest.fixture(scope="module")
@@ -255,3 +255,91 @@ def test_visit_points_with_origins_off_the_lattice_are_dropped(world):
                           [x, y, NO_WAY_IN, NO_WAY_IN, -1.0, 0.0],  # a lone point
                           [x, y, NO_WAY_IN, NO_WAY_IN, 2.0, 4.0]]))  # kept
     assert [p[2] for p in brain.visits] == [5.0, NO_WAY_IN]
+
+
+def test_a_visit_point_in_a_lost_bodys_cell_is_driven_to_not_waited_for(world):
+    """A lost body blocks the cells round it for the sweep, but a visit point in one of
+    them, clear of the body (two radii and a guard), is a goal like any other: the
+    routes are checked round the body's disk (turtlebot3_world: points 0.4 m from a
+    body were waited out as if a peer parked there, then given up)."""
+    _, world = world
+    anchors = world.anchors_xy
+    a = int(np.argmax((world.grid.neighbours >= 0).all(axis=1)))  # 8 neighbours
+    body = tuple(anchors[a])
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.lost_peer("robot_2", *body)
+    body_cells = set(brain.bodies["robot_2"].tolist())
+    fl = world.floor
+    goal = None
+    for angle in np.linspace(0, 2 * np.pi, 48, endpoint=False):
+        xy = np.array(body) + 0.42 * np.array([np.cos(angle), np.sin(angle)])
+        r, c = (int(v) for v in fl.lattice.world_to_pixel(xy[0], xy[1]))
+        if world.cell_of(*xy) in body_cells and brain.lattice[1][r, c]:
+            goal = np.array([xy[0], xy[1], r, c, -1.0, 0.0])
+            break
+    assert goal is not None
+    gaps = np.hypot(*(anchors - body).T)
+    start = anchors[int(np.argmin(np.where(gaps > 1.0, gaps, np.inf)))]
+    brain.visit(goal[None, :])
+    decision = brain.decide(EventKind.WAKE, 0, float(start[0]), float(start[1]), 1)
+    assert len(decision.waypoints) and brain.mode == "completing"
+    np.testing.assert_allclose(decision.waypoints[-1], goal[:2])
+
+
+def test_a_route_held_up_far_from_its_points_gives_them_back_a_few_times(world):
+    """Held at the start of its route to a run of points, far from all of them, a robot
+    gives every point back (it once gave up a pillar's ring point by point, held again
+    and again by a peer where it stood); held MAX_STRIKES times, the first is given up."""
+    _, world = world
+    anchors = world.anchors_xy
+    rows = {"robot_1": [(float(k), x, y, 0.0) for k, (x, y) in enumerate(anchors)]}
+    points = completion_book(world, rows, ["robot_1"]).points
+    run = points[points[:, 4] == points[0, 4]][:8]
+    gaps = np.hypot(*(anchors - run[0, :2]).T)
+    here = anchors[int(np.argmin(np.where(gaps > 1.5, gaps, np.inf)))]
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.visit(run)
+    x, y = float(here[0]), float(here[1])
+    brain.decide(EventKind.WAKE, 0, x, y, 1)
+    first = brain.chain[0][5]
+    for strike in range(1, MAX_STRIKES + 1):
+        brain.decide(EventKind.BLOCKED, 100 * strike, x, y, strike + 1, strike)
+        places = sorted(int(p[5]) for p in [*brain.visits, *brain.chain])
+        if strike < MAX_STRIKES:
+            assert places == sorted(int(p) for p in run[:, 5])
+        else:
+            assert first not in places and len(places) == len(run) - 1
+
+
+def test_a_peer_that_held_a_route_up_is_routed_round_where_it_stands(tmp_map):
+    """Held up by a peer on its way to a visit point, a robot routes round the peer
+    where its intents say it stands, not round its cell's anchor (up to 0.2 m off: a
+    route round the anchor could lead through the peer, turtlebot3_world)."""
+    grey = np.zeros((64, 84), dtype=np.uint8)
+    grey[2:-2, 2:-2] = 254  # a 4 x 3 m room
+    world = build_world(load_map(tmp_map(grey)), RobotSpec(0.15), "center")
+    anchors = world.anchors_xy
+    fl = world.floor
+    y = anchors[np.argmin(np.abs(anchors[:, 1] - np.median(anchors[:, 1]))), 1]
+    row = np.flatnonzero(np.abs(anchors[:, 1] - y) < 0.05)  # a row across the room
+    row = row[np.argsort(anchors[row, 0])]
+    start, goal_xy, middle = anchors[row[1]], anchors[row[-2]], row[len(row) // 2]
+    r, c = (int(v) for v in fl.lattice.world_to_pixel(goal_xy[0], goal_xy[1]))
+    for side in (1.0, -1.0):
+        peer = anchors[middle] + [0.0, side * 0.12]  # on its cell, 12 cm off the anchor
+        brain = AgentBrain(world, "robot_1", rank=0)
+        brain.assign([], 1)
+        brain.visit(np.array([[goal_xy[0], goal_xy[1], r, c, -1.0, 0.0],
+                              [goal_xy[0], goal_xy[1] + 0.01, r, c, -1.0, 0.0]]))
+        brain.peer("robot_2", int(middle), -1, 1, float(peer[0]), float(peer[1]))
+        brain.decide(EventKind.WAKE, 0, float(start[0]), float(start[1]), 1)
+        held = peer + np.array([-0.36, 0.0])
+        decision = brain.decide(EventKind.BLOCKED, 100, float(held[0]), float(held[1]), 2, 1)
+        assert "robot_2" in brain.held_by
+        route = np.vstack([held, decision.waypoints])
+        assert len(route) >= 3  # round the peer
+        steps = np.linspace(0, 1, 50)[:, None, None]
+        along = route[:-1][None] + steps * (route[1:] - route[:-1])[None]
+        assert np.hypot(*(along - peer).reshape(-1, 2).T).min() >= 0.30

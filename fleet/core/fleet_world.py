@@ -7,6 +7,7 @@ first start, so they lay the same coverage grid and speak of cells by the same i
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -172,7 +173,10 @@ class FleetWorld:
         h, w = reachable.shape
         body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + BODY_GUARD_M / 2) / \
             fl.lattice.resolution_m
-        keep_px = body_px + fl.clear_radius_px
+        # Reachable centres are clear of the blocked pixels' squares, whose corners
+        # reach half a diagonal beyond their centres: routes along the zone's edge were
+        # refused by the checks they are held to (a peer could not be routed round).
+        keep_px = body_px + fl.clear_radius_px + math.sqrt(0.5)
         span = int(np.ceil(keep_px)) + 2
         for x, y in bodies:
             r, c = (float(v) for v in fl.lattice.world_to_pixel(np.array(x), np.array(y)))
