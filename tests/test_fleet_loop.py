@@ -9,7 +9,7 @@ from conftest import BUNDLED_MAP, SMALL_MAP
 
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import REACH_M, share_points
-from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.coordinator.coordinator_policy import STALL_S, CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
 from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_world import build_world, spread_start_poses
@@ -349,6 +349,44 @@ def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_los
     assert ack.end == "" and policy.visits.pending("robot_3") == 0
     handed = sum(len(ack.visits.get(r, [])) for r in ("robot_1", "robot_2"))
     assert handed >= held
+
+
+def test_a_completion_that_no_longer_moves_on_ends_stalled(small_world):
+    """In the completion, robots that drive about without reaching or setting out for a
+    point (two that keep holding each other up) end the run "stalled" after STALL_S,
+    not never (a run with edge-pass pieces joined within 2 m had not ended after 33
+    min of wall time); while points are reached it goes on."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    policy.on_batch(TrajectoryMsg(tick=1, rows={r: [[0.05, *starts[r][:2], 0.0]]
+                                                for r in robots}))
+    policy.book.merge(list(range(world.n_cells)))
+    policy.on_batch(TrajectoryMsg(tick=20, rows={r: [[1.0, *starts[r][:2], 0.0]]
+                                                 for r in robots}))
+    book = policy.visits
+    assert book is not None and (~book.done).sum() > 10
+    todo = list(np.flatnonzero(~book.done))
+    t, tick, ends = 1.0, 20, []
+    while t < 1.0 + 3 * STALL_S:
+        t, tick = t + 1.0, tick + 20
+        rows = {}
+        for k, r in enumerate(robots):  # they drive to and fro, reaching nothing
+            x, y = starts[r][:2]
+            rows[r] = [[t, x + 0.05 * (tick % 2), y, 0.0]]
+            policy.on_intent(IntentMsg(robot=r, seq=tick + k, tick=tick, cell=-1,
+                                       mode="completing", visits=7, x=x, y=y,
+                                       points_seen=policy.points_handed))
+        if t < 1.0 + STALL_S / 2:  # a point reached now and then, for a while
+            rows[robots[0]].append([t + 0.01, *book.points[todo.pop(), :2], 0.0])
+        ends.append((t, policy.on_batch(TrajectoryMsg(tick=tick, rows=rows)).end))
+        if ends[-1][1]:
+            break
+    last_reached = 1.0 + STALL_S / 2
+    assert all(end == "" for at, end in ends if at < last_reached + STALL_S), ends[-3:]
+    assert ends[-1][1] == "stalled" and ends[-1][0] <= last_reached + STALL_S + 2.0
+    assert any("no completion point reached" in line for line in policy.log)
 
 
 def test_the_edge_pass_sweeps_the_wall_band_the_lanes_leave(small_world):

@@ -13,7 +13,8 @@ for each batch as an ``AckMsg``:
    the robots where they stand (``fleet.coordinator.completion_book``); a robot that runs out gets
    a share of the points nobody has reached yet;
 4. the end: every completion point done and every robot idle ("complete"), no new
-   coverage for STALL_S with everyone waiting ("stalled"), or the sim-time limit.
+   coverage for STALL_S with everyone waiting, or in the completion no point reached
+   or set out for in STALL_S ("stalled"), or the sim-time limit.
 
 Intents are taken with the batch they come with, after its rows: an intent whose
 robot was nowhere near where it says it stands (farther than POSE_REACH_M from every
@@ -69,7 +70,7 @@ class CoordinatorPolicy:
         self.t = 0.0
         self.completing_t: float | None = None
         self.last_rebalance = -np.inf
-        self.progress_mark = (0, 0.0)
+        self.progress_mark: tuple[tuple[int, int, int], float] = ((0, 0, 0), 0.0)
         self.repartitions = 0
         # Agents echo the count of hand-outs of completion points they applied
         # (IntentMsg.points_seen): only intents that know of the latest one count.
@@ -240,6 +241,13 @@ class CoordinatorPolicy:
                 ack.visits = self.visit_points()
                 self._points_sent()
 
+    def _progress(self) -> tuple[int, int, int]:
+        """What a run that moves on changes: cells covered, completion points reached
+        (or given up), and the points the robots say they still hold."""
+        done = int(self.visits.done.sum()) if self.visits is not None else 0
+        held = sum(msg.visits for msg in self.intents.values())
+        return int(self.book.covered.sum()), done, held
+
     def _end(self, alive: list[str]) -> str:
         if not alive:
             return "every robot lost"
@@ -247,14 +255,21 @@ class CoordinatorPolicy:
                 self.informed(r) and self.intents[r].visits == 0
                 and self.intents[r].mode in QUIET_MODES for r in alive):
             return "complete"
-        covered = int(self.book.covered.sum())
-        if covered != self.progress_mark[0]:
-            self.progress_mark = (covered, self.t)
-        elif self.completing_t is None and self.t - self.progress_mark[1] > STALL_S and all(
-                self.mode(r) in QUIET_MODES for r in alive):
-            self.log.append(f"t={self.t:.1f} no new coverage for {STALL_S:.0f} s: "
-                            f"{self.world.n_cells - covered} cells unreachable")
-            return "stalled"
+        progress = self._progress()
+        if progress != self.progress_mark[0]:
+            self.progress_mark = (progress, self.t)
+        elif self.t - self.progress_mark[1] > STALL_S:
+            if self.completing_t is None and all(self.mode(r) in QUIET_MODES for r in alive):
+                self.log.append(f"t={self.t:.1f} no new coverage for {STALL_S:.0f} s: "
+                                f"{self.world.n_cells - progress[0]} cells unreachable")
+                return "stalled"
+            if self.completing_t is not None:
+                # Robots that drive on without reaching or setting out for a point (two
+                # that keep holding each other up) would otherwise never end the run.
+                left = int((~self.visits.done).sum())
+                self.log.append(f"t={self.t:.1f} no completion point reached or set out "
+                                f"for in {STALL_S:.0f} s: {left} points left")
+                return "stalled"
         if self.t >= self.max_sim_s:
             return "time limit"
         return ""
