@@ -14,7 +14,12 @@ from fleet.coordinator.completion_book import (
     edge_points,
 )
 from fleet.core.completion import NO_WAY_IN
-from fleet.core.fleet_world import EDGE_CLEARANCE_M, FLEET_EDGE_MARGIN_M, build_world
+from fleet.core.fleet_world import (
+    BODY_GUARD_M,
+    EDGE_CLEARANCE_M,
+    FLEET_EDGE_MARGIN_M,
+    build_world,
+)
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import segment_is_clear
 from fleet.core.maps import load_map
@@ -100,6 +105,25 @@ def test_the_floor_round_a_lost_body_goes_to_points_clear_of_it(world, body):
     ring = floor[(gap > 0.40) & (gap < 0.50)]
     reach = np.hypot(*(ring[:, None, :] - points[None, :, :]).transpose(2, 0, 1)).min(axis=1)
     assert (reach <= 0.15).mean() >= 0.9
+
+
+def test_an_edge_pass_leg_under_a_lost_body_is_cut_where_it_enters_and_leaves(world):
+    """turtlebot3_world's bottom wall is one 1.9 m leg of the edge pass; a body standing
+    by it, clear of both its ends, splits it: no leg of any piece comes within two
+    radii and a guard of the body, and the wall on either side is still handed out
+    (the whole leg was, under the body, never driven, and the floor it was to sweep
+    given to nobody)."""
+    body = (0.604, -2.299)
+    points, pieces = edge_points(world, world.fine_floor, (body,))
+    reach = 2 * world.floor.robot.radius_m + BODY_GUARD_M
+    steps = np.linspace(0, 1, 200)[:, None, None]
+    for piece in pieces:
+        xy = world.to_xy(piece)
+        along = xy[:-1][None] + steps * np.diff(xy, axis=0)[None]
+        assert np.hypot(*(along - body).reshape(-1, 2).T).min() >= reach
+    wall = points[np.abs(points[:, 1] + 2.35) < 0.01, 0]  # vertices on the bottom wall
+    assert wall.min() < -0.9 and np.isclose(wall[wall < 0.6].max(), 0.227, atol=0.01)
+    assert wall.max() > 0.95  # and beyond the body
 
 
 def test_the_walls_missed_come_first_as_edge_pass_runs(world):

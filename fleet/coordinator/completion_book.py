@@ -13,6 +13,8 @@ centre passed within ``REACH_M`` of it (the controller stops within 2 cm of a wa
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +29,7 @@ from fleet.core.completion import (
     completion_candidates,
 )
 from fleet.core.edge_pass import needed_pieces
-from fleet.core.fleet_world import FleetWorld
+from fleet.core.fleet_world import BODY_GUARD_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
 from fleet.core.geometry import segment_is_clear
 from fleet.core.metrics import sweep_into
@@ -195,14 +197,17 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
     pieces = [part for piece in pieces for part in _clear_of_bodies(world, piece, bodies)]
     if not pieces:
         return np.zeros((0, COLUMNS)), []
-    _, (ir, ic) = ndimage.distance_transform_edt(~fl.reachable, return_indices=True)
-    h, w = fl.reachable.shape
+    # Origins and the moves from them as the robots plan them: round the lost bodies.
+    blocked, reachable = world.lattice_with_bodies(list(bodies)) if bodies else \
+        (fl.blocked_padded, fl.reachable)
+    _, (ir, ic) = ndimage.distance_transform_edt(~reachable, return_indices=True)
+    h, w = reachable.shape
     rows, kept = [], []
     for piece in pieces:
         r = np.clip(piece[:, 0].astype(np.int64), 0, h - 1)
         c = np.clip(piece[:, 1].astype(np.int64), 0, w - 1)
         origin = np.column_stack([ir[r, c], ic[r, c]])
-        ok = np.array([segment_is_clear(fl.blocked_padded, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
+        ok = np.array([segment_is_clear(blocked, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
                                         world.edge_radius_px)
                        for o, p in zip(origin, piece, strict=True)])
         # Vertices without a way in are driven through from a neighbour that has one
@@ -225,14 +230,60 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
 
 def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
                      bodies: tuple[tuple[float, float], ...]) -> list[np.ndarray]:
-    """The parts of a piece [lattice px] whose vertices are not under any of ``bodies``."""
-    under = np.zeros(len(piece), dtype=bool)
-    for xy in bodies:
-        under |= world.under_body(world.to_xy(piece), xy)
-    if not under.any():
+    """The parts of a piece [lattice px] that keep out of every body's reach (see
+    ``FleetWorld.under_body``), cut where its legs enter and leave it: an edge run's
+    legs are straight walls between corners, and one along a wall a body stands by
+    passed under it between two vertices clear of it (turtlebot3_world: the 1.9 m
+    leg was handed out, never driven, and the floor it was to sweep never given to
+    lone points)."""
+    if not bodies or len(piece) < 2:
         return [piece]
-    cuts = np.flatnonzero(np.diff(np.concatenate([[True], under, [True]]).astype(np.int8)))
-    return [piece[a:b] for a, b in zip(cuts[::2], cuts[1::2], strict=True) if b - a >= 2]
+    fl = world.floor
+    # A tenth of a pixel beyond the reach: a cut's vertex is not under the body.
+    reach_px = (2 * fl.robot.radius_m + BODY_GUARD_M) / fl.lattice.resolution_m + 0.1
+    centres = [np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
+               for x, y in bodies]
+    parts: list[np.ndarray] = []
+    current = [] if any(np.hypot(*(piece[0] - c)) < reach_px for c in centres) else [piece[0]]
+
+    def close() -> None:
+        kept = [q for k, q in enumerate(current)
+                if k == 0 or np.hypot(*(q - current[k - 1])) > 1e-6]
+        if len(kept) >= 2:
+            parts.append(np.array(kept))
+
+    for a, b in itertools.pairwise(piece):
+        d = b - a
+        inside = []  # parameter intervals of the leg within a body's reach
+        for c in centres:
+            f = a - c
+            dd = float(d @ d)
+            if dd < 1e-12:
+                continue
+            # |a + t d - c| < reach for t between the roots of dd t^2 + 2 (f.d) t + f.f - r^2
+            half, q = float(f @ d) / dd, (float(f @ f) - reach_px * reach_px) / dd
+            if half * half - q > 0:
+                lo, hi = -half - math.sqrt(half * half - q), -half + math.sqrt(half * half - q)
+                if hi > 0 and lo < 1:
+                    inside.append((max(lo, 0.0), min(hi, 1.0)))
+        if not inside:
+            current.append(b)
+            continue
+        t = 0.0
+        for lo, hi in sorted(inside):  # the clear stretches between them
+            if lo > t:
+                if t > 0:
+                    current = [a + t * d]
+                elif not current:
+                    current = [a]
+                current.append(a + lo * d)
+            close()
+            current = []
+            t = max(t, hi)
+        if t < 1.0:
+            current = [a + t * d, b]
+    close()
+    return parts
 
 
 def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
@@ -261,8 +312,9 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
     for piece in pieces:
         sweep_into(swept, piece / fl.scale, cover_px)
     missed = world.fine_floor & ~swept
-    candidates, origins = completion_candidates(fl.reachable, fl.blocked_padded,
-                                                fl.clear_radius_px)
+    blocked, reachable = world.lattice_with_bodies(list(bodies)) if bodies else \
+        (fl.blocked_padded, fl.reachable)
+    candidates, origins = completion_candidates(reachable, blocked, fl.clear_radius_px)
     for xy in bodies:
         clear = ~world.under_body(world.to_xy(candidates), xy)
         candidates, origins = candidates[clear], origins[clear]
