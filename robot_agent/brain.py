@@ -154,6 +154,7 @@ class AgentBrain:
         # to visit points are planned and checked on.
         fl = self.world.floor
         self.lattice: tuple[np.ndarray, np.ndarray] = (fl.blocked_padded, fl.reachable)
+        self._tight: tuple[np.ndarray, np.ndarray] | None = None  # see _tight_lattice
         self.waited = 0
         self.last_tick = 0
         self.avoid: dict[int, int] = {}  # cell -> ticks left
@@ -196,6 +197,7 @@ class AgentBrain:
         self.bodies.pop(robot, None)
         if self.body_xy.pop(robot, None) is not None:  # no longer a body to route round
             self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
+            self._tight = None
 
     def lost_peer(self, robot: str, x: float, y: float) -> None:
         """A peer is lost, its body standing at (x, y) [m]: it blocks exactly the cells
@@ -206,6 +208,7 @@ class AgentBrain:
             self.bodies[robot] = np.nonzero(self.world.cells_under_body((x, y)))[0]
             self.body_xy[robot] = (x, y)
             self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
+            self._tight = None
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
@@ -234,13 +237,11 @@ class AgentBrain:
 
     def _next_visit(self, x: float, y: float) -> np.ndarray | None:
         """A collision-free route [m] to the nearest pending visit point, or None."""
-        fl = self.world.floor
         here = np.array([x, y])
         # A lost body's cells hold floor beyond it: its disk is in the lattice the
         # routes are checked on (turtlebot3_world, a robot lost beside a wall: points
         # 0.4 m from its centre waited out as if a peer parked there).
         blocked = self.blocked_cells(bodies=False)
-        static = (fl.blocked_padded, fl.reachable)
         if self.visits and all(p[2] == NO_WAY_IN for p in self.visits):
             # Left without the points they are driven on from: nothing leads in.
             self.given_up[GiveUp.NO_ROUTE] += len(self.visits)
@@ -261,14 +262,26 @@ class AgentBrain:
             goal = self.visits.pop(free[0])
             self.tried.append(goal[:2].copy())
             # Around lost bodies first; a robot standing closer to a body than that
-            # allows (it drove up before the body was lost) gets the map's own routes.
+            # allows (it drove up before the body was lost, or stands by a wall
+            # beside it) gets routes round the bodies without the guard: the map's
+            # own routes led through a body, and its base held the robot there for
+            # good (turtlebot3_world, a robot lost at 150 s by a wall: 12 points given
+            # up one by one, 0.19 m^2 missed).
             route = self._route_to(here, goal, self.lattice)
             if route is None and self.body_xy:
-                route = self._route_to(here, goal, static)
+                route = self._route_to(here, goal, self._tight_lattice())
             if route is not None:
                 return self._chain_on(goal, route, blocked)
             self.given_up[GiveUp.NO_ROUTE] += 1
         return None
+
+    def _tight_lattice(self) -> tuple[np.ndarray, np.ndarray]:
+        """The lattice with the lost bodies at their true size (no guard): routes that
+        keep the robot's centre two radii and a margin from each."""
+        if self._tight is None:
+            self._tight = self.world.lattice_with_bodies(list(self.body_xy.values()),
+                                                         guard_m=0.0)
+        return self._tight
 
     def _visit_around_peers(self, here: np.ndarray, free: list[int], blocked: set[int]
                             ) -> np.ndarray | None:

@@ -343,3 +343,26 @@ def test_a_peer_that_held_a_route_up_is_routed_round_where_it_stands(tmp_map):
         steps = np.linspace(0, 1, 50)[:, None, None]
         along = route[:-1][None] + steps * (route[1:] - route[:-1])[None]
         assert np.hypot(*(along - peer).reshape(-1, 2).T).min() >= 0.30
+
+
+def test_a_robot_beside_a_lost_body_by_a_wall_is_routed_round_the_body(world):
+    """A robot stands between a lost body and a wall, closer to the body than routes
+    round it allow: its way on keeps two radii from the body (it was given the map's
+    own route, through the body, and its base held it there for good:
+    turtlebot3_world, robot_1 lost at 150 s, 12 points given up)."""
+    _, world = world
+    body = (-1.2954, 1.5856)
+    points, _ = edge_points(world, world.fine_floor, (body,))
+    goal = points[int(np.argmin(np.hypot(points[:, 0] + 1.15, points[:, 1] - 1.97)))]
+    assert np.hypot(goal[0] + 1.15, goal[1] - 1.97) < 0.05
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.lost_peer("robot_2", *body)
+    brain.visit(goal[None, :])
+    here = np.array([-1.6, 1.78])
+    decision = brain.decide(EventKind.WAKE, 0, float(here[0]), float(here[1]), 1)
+    assert len(decision.waypoints)
+    route = np.vstack([here, decision.waypoints])
+    steps = np.linspace(0, 1, 100)[:, None, None]
+    along = route[:-1][None] + steps * (route[1:] - route[:-1])[None]
+    assert np.hypot(*(along - body).reshape(-1, 2).T).min() >= 0.30

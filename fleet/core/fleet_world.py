@@ -158,20 +158,20 @@ class FleetWorld:
         """Cells whose anchor is under a standing body at ``xy`` [m] (bool mask)."""
         return self.under_body(self.anchors_xy, xy)
 
-    def lattice_with_bodies(self, bodies: list[tuple[float, float]]
-                            ) -> tuple[np.ndarray, np.ndarray]:
+    def lattice_with_bodies(self, bodies: list[tuple[float, float]],
+                            guard_m: float = BODY_GUARD_M) -> tuple[np.ndarray, np.ndarray]:
         """(blocked_padded, reachable) of the planning lattice with each standing body at
-        (x, y) [m] an obstacle: lattice pixels within its radius and half BODY_GUARD_M
-        are blocked, so a route checked against them keeps a robot's centre two radii
-        and about BODY_GUARD_M / 2 from the body; reachable centres are the ones at
-        least that far.  Half, not all of it: a robot the base stopped short of the
-        body stands two radii and BODY_GUARD_M from it, and must be outside the zone
-        to plan its way out (turtlebot3_world, robot_1's agent killed at 192.5 s: the
-        robot beside it gave up every point it had, 94.3 %)."""
+        (x, y) [m] an obstacle: lattice pixels within its radius and half ``guard_m``
+        (BODY_GUARD_M) are blocked, so a route checked against them keeps a robot's
+        centre two radii and about ``guard_m`` / 2 from the body; reachable centres are
+        the ones at least that far.  Half, not all of it: a robot the base stopped short
+        of the body stands two radii and BODY_GUARD_M from it, and must be outside the
+        zone to plan its way out (turtlebot3_world, robot_1's agent killed at 192.5 s:
+        the robot beside it gave up every point it had, 94.3 %)."""
         fl = self.floor
         blocked, reachable = fl.blocked_padded.copy(), fl.reachable.copy()
         h, w = reachable.shape
-        body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + BODY_GUARD_M / 2) / \
+        body_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M + guard_m / 2) / \
             fl.lattice.resolution_m
         # Reachable centres are clear of the blocked pixels' squares, whose corners
         # reach half a diagonal beyond their centres: routes along the zone's edge were
