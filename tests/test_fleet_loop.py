@@ -141,6 +141,11 @@ def test_an_agent_killed_at_any_moment_leaves_no_floor_behind(small_world, victi
     assert end == "complete"
     assert any(f"{victim} lost" in e for e in result.events)
     assert recomputed_coverage(occ, result) >= 96.0
+    # On the 1 cm grid, of the floor the body does not occupy or wall off: 98.0-98.7 %
+    # (96.5-98.2 % before the floor round a body went to points clear of it).
+    body = result.trajectories[victim][-1:, 1:3]
+    fine = fine_coverage(occ, 0.15, 0.3, list(result.trajectories.values()), body)
+    assert fine.coverage_pct >= 97.5
     assert_never_touching(occ, result)
 
 
