@@ -188,3 +188,17 @@ def test_a_turn_whose_curve_would_touch_an_obstacle_is_not_driven_through(room):
     px = curve.xy / res
     assert not all(segment_is_clear(blocked, *px[k], *px[k + 1], r_px)
                    for k in range(len(px) - 1))
+
+
+def test_in_line_waypoints_of_a_visit_route_are_driven_through_at_full_speed(room):
+    """A wall's edge-pass leg split into 0.24 m legs, reached within 3 mm: the robot
+    passes each in-line waypoint at full speed, never stopping or turning back (moving
+    1.5 cm a tick it was never within 3 mm of one, overshot it, stopped and turned, and
+    the turn carried it into the wall)."""
+    line = np.column_stack([np.linspace(0.5, 5.3, 21), np.full(21, 2.0)])
+    rows = drive(room, line, (), tolerance_m=0.003)
+    x, v = rows[:, 1], rows[:, 4]
+    assert (np.diff(x) >= -1e-9).all()  # never back
+    cruising = (x > 1.0) & (x < 4.5)
+    assert v[cruising].min() > 0.29
+    assert np.hypot(*(rows[-1, 1:3] - line[-1])) <= 0.003

@@ -252,7 +252,7 @@ class WaypointFollower:
         tolerance = self.tolerance_m if self.tolerance_m > 0 else p.position_tolerance_m
         while not self.done:
             tx, ty = self._xy[self.index]
-            if math.hypot(tx - x, ty - y) <= tolerance:
+            if math.hypot(tx - x, ty - y) <= tolerance or self._passed(x, y, theta):
                 self.index += 1
                 # A leg that starts here and is driven as a curve is turned onto along
                 # the curve's own first heading (the bearing to the next waypoint from
@@ -283,6 +283,30 @@ class WaypointFollower:
         speed = self._speed_limit(x, y, v)
         turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, p.heading_gain * error))
         return speed, turn
+
+    def _passed(self, x: float, y: float, theta: float) -> bool:
+        """The robot has driven past the waypoint it approaches, one it drives through in
+        line (not the last, no curve starting there, turning less than straight_rad;
+        the first one: the way on within the heading tolerance of the robot's heading),
+        on the line to the next within the default position tolerance.  A tight
+        ``tolerance_m`` (3 mm on visit routes) is not met by a robot that moves 1.5 cm a
+        tick at full speed: it overshot such a waypoint, stopped and turned back."""
+        k = self.index
+        if k + 1 >= len(self._xy) or self._starts_curve(k):
+            return False
+        (tx, ty), (nx, ny) = self._xy[k], self._xy[k + 1]
+        dx, dy = nx - tx, ny - ty
+        length = math.hypot(dx, dy)
+        if length < 1e-9:
+            return True
+        if k == 0:
+            if abs(wrap_angle(math.atan2(dy, dx) - theta)) > self.params.heading_tolerance_rad:
+                return False
+        elif self._turns_at(k):
+            return False
+        along = ((x - tx) * dx + (y - ty) * dy) / length
+        across = abs((x - tx) * dy - (y - ty) * dx) / length
+        return along >= 0.0 and across <= self.params.position_tolerance_m
 
     def _heading_error(self, x: float, y: float, theta: float) -> float:
         """The heading to turn by [rad]: onto the curve about to be driven, else towards
