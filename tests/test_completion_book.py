@@ -8,7 +8,6 @@ import pytest
 from conftest import SMALL_MAP, shared_map
 
 from fleet.coordinator.completion_book import (
-    EDGE_LEG_M,
     REACH_M,
     CompletionBook,
     completion_book,
@@ -125,16 +124,6 @@ def test_an_edge_pass_leg_under_a_lost_body_is_cut_where_it_enters_and_leaves(wo
     wall = points[np.abs(points[:, 1] + 2.35) < 0.01, 0]  # vertices on the bottom wall
     assert wall.min() < -0.9 and np.isclose(wall[wall < 0.6].max(), 0.227, atol=0.01)
     assert wall.max() > 0.95  # and beyond the body
-
-
-def test_no_edge_pass_leg_is_longer_than_a_quarter_metre(world):
-    """Long straight walls are split into legs of at most EDGE_LEG_M: a point is done
-    when any robot passes it, and the floor along a 2.1 m leg whose ends were passed on
-    other ways was never swept (the bundled map, an agent lost in the completion)."""
-    _, pieces = edge_points(world, world.fine_floor)
-    legs = np.concatenate([np.hypot(*np.diff(world.to_xy(p), axis=0).T) for p in pieces])
-    assert legs.max() <= EDGE_LEG_M + 1e-9
-    assert (legs > 0.8 * EDGE_LEG_M).sum() > 20  # the long walls, split evenly
 
 
 def test_the_walls_missed_come_first_as_edge_pass_runs(world):

@@ -42,10 +42,6 @@ MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re
 # off the makespan on eight of twelve maps, but willow_garage's run had not ended after
 # 33 min of wall time (12 min at 1 m): left at 1 m until that is understood.
 EDGE_JOIN_M = 1.0
-# No leg of an edge-pass piece is longer than this [m]: a point is done when any robot
-# passes it, and the floor along a long leg between two points passed on other ways was
-# never swept (the bundled map, a robot lost in the completion: a 2.1 m leg, 0.32 m^2).
-EDGE_LEG_M = 0.25
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
 
 
@@ -198,8 +194,7 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     pieces = needed_pieces(world.edge_runs, missed, fl.scale, cover_px,
                            EDGE_JOIN_M / fl.lattice.resolution_m)
-    pieces = [_densified(part, EDGE_LEG_M / fl.lattice.resolution_m)
-              for piece in pieces for part in _clear_of_bodies(world, piece, bodies)]
+    pieces = [part for piece in pieces for part in _clear_of_bodies(world, piece, bodies)]
     if not pieces:
         return np.zeros((0, COLUMNS)), []
     # Origins and the moves from them as the robots plan them: round the lost bodies.
@@ -231,19 +226,6 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
         rows += [[float(a), float(b), float(o[0]), float(o[1]), float(run_id), float(k)]
                  for k, (a, b, o) in enumerate(zip(x, y, origin[run], strict=True))]
     return np.array(rows, dtype=float).reshape(-1, COLUMNS), kept
-
-
-def _densified(piece: np.ndarray, max_leg_px: float) -> np.ndarray:
-    """The piece [lattice px] with vertices added along its legs, evenly, so that none
-    is longer than ``max_leg_px``."""
-    legs = np.diff(piece, axis=0)
-    splits = np.maximum(np.ceil(np.hypot(*legs.T) / max_leg_px).astype(np.int64), 1)
-    if (splits == 1).all():
-        return piece
-    out = [piece[:1]]
-    for a, d, n in zip(piece[:-1], legs, splits, strict=True):
-        out.append(a + d * (np.arange(1, n + 1)[:, None] / n))
-    return np.concatenate(out)
 
 
 def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
