@@ -124,7 +124,11 @@ def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) ->
     d = fillet_distances(pts, rounded)
     arc = np.zeros(len(pts))
     inner = d[1:-1] > 0
-    arc[1:-1][inner] = d[1:-1][inner] / np.tan(turn[inner] / 2) * turn[inner]
+    # A fillet's arc is d / tan(turn / 2) x turn, 2 d in the limit of no turn (a vertex
+    # in line whose turn two computations round differently: 0 / tan(0) was NaN).
+    bent = inner & (turn > 1e-9)
+    arc[1:-1][bent] = d[1:-1][bent] / np.tan(turn[bent] / 2) * turn[bent]
+    arc[1:-1][inner & ~bent] = 2 * d[1:-1][inner & ~bent]
     # Where the curve passes each vertex (its fillet's middle), and the heading as a
     # function of arc length: piecewise linear, turning over each fillet.
     vertex_s = np.r_[0.0, np.cumsum(length)] - np.cumsum(2 * d - arc) + (d - arc / 2)
