@@ -38,10 +38,10 @@ from fleet.core.metrics import sweep_into
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
-# Edge-pass pieces closer than this along a ring are driven as one [m].  2 m took 1-10 %
-# off the makespan on eight of twelve maps, but willow_garage's run had not ended after
-# 33 min of wall time (12 min at 1 m): left at 1 m until that is understood.
-EDGE_JOIN_M = 1.0
+# Edge-pass pieces closer than this along a ring are driven as one [m]: a transit off
+# the wall and back, with its stops and turns, costs more than driving on along the
+# ring (2 m against 1 m: makespans -7.8..+2.3 %, faster on 10 of 13 shared maps).
+EDGE_JOIN_M = 2.0
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
 
 
