@@ -200,3 +200,13 @@ def test_two_robots_whose_routes_cross_never_touch(room, angle_deg, lead_m):
     assert not sim.collisions
     assert {k for _, _, k in events} <= {EventKind.DONE, EventKind.BLOCKED}
     assert len(events) == 2  # each ends its route, or gives it up as blocked
+
+
+def test_a_body_driving_alongside_does_not_hold_the_robot():
+    """A peer off to the side (63 degrees) that moves exactly as the robot does: the
+    reading stands still, the gap stays; the crossing check divided by that zero motion
+    and the exception ended a ROS 2 robot's base thread (the robot never moved)."""
+    base = RobotBase()
+    reading = (0.1, 0.2)
+    assert not base.holds(0.0, 0.3, reading, (reading,))
+    assert not base.holds(0.0, 0.3, (0.3, 0.6), ((0.3, 0.6),))

@@ -181,8 +181,11 @@ class RobotBase:
             return False
         if math.cos(math.atan2(-dy, -dx) - math.atan2(by, bx)) > math.cos(AHEAD_RAD):
             return False
+        closing2 = ux * ux + uy * uy
+        if closing2 < 1e-12:  # it keeps its distance (it drives alongside)
+            return False
         stop_s = abs(v) / p.controller.limits.max_accel_mps2 + dt
-        t = min(max(-(dx * ux + dy * uy) / (ux * ux + uy * uy), 0.0), stop_s + CROSS_AHEAD_S)
+        t = min(max(-(dx * ux + dy * uy) / closing2, 0.0), stop_s + CROSS_AHEAD_S)
         return math.hypot(dx + ux * t, dy + uy * t) < p.radius_m + CROSS_GAP_M
 
     def _held(self, theta: float, v: float) -> bool:
