@@ -46,7 +46,7 @@ from robot_agent.planner import (
 
 LEAVE_PX = 0.25  # see AgentBrain._way_out
 BLOCKED_AVOID_M = 0.7  # pending points this close to a robot held up are avoided a while [m]
-HELD_BY_M = 1.0  # peers whose cells are this close to a robot held up are routed round [m]
+HELD_BY_M = 1.0  # peers standing this close to a robot held up are routed round [m]
 HELD_TRIES = 8  # pending points tried for a route round them
 MAX_STRIKES = 3  # routes to a visit point held up on the way before it is given up
 LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point has left it
@@ -261,12 +261,12 @@ class AgentBrain:
                     return routed
             goal = self.visits.pop(free[0])
             self.tried.append(goal[:2].copy())
-            # Around lost bodies first; a robot standing closer to a body than that
-            # allows (it drove up before the body was lost, or stands by a wall
-            # beside it) gets routes round the bodies without the guard: the map's
-            # own routes led through a body, and its base held the robot there for
-            # good (turtlebot3_world, a robot lost at 150 s by a wall: 12 points given
-            # up one by one, 0.19 m^2 missed).
+            # Around lost bodies with the guard first; without one (a robot standing
+            # closer to a body than the guard allows: it drove up before the body was
+            # lost, or stands by a wall beside it), round the bodies at their true
+            # size: the map's own routes led through a body, and its base held the
+            # robot there for good (turtlebot3_world, a robot lost at 150 s by a wall:
+            # 12 points given up one by one, 0.19 m^2 missed).
             route = self._route_to(here, goal, self.lattice)
             if route is None and self.body_xy:
                 route = self._route_to(here, goal, self._tight_lattice())

@@ -182,14 +182,16 @@ def as_visit_rows(points) -> np.ndarray:
 
 
 def edge_points(world: FleetWorld, missed: np.ndarray,
-                bodies: tuple[tuple[float, float], ...] = ()
+                bodies: tuple[tuple[float, float], ...] = (),
+                lattice: tuple[np.ndarray, np.ndarray] | None = None
                 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """The edge pass's pieces that sweep ``missed`` floor (map mask) as visit rows (one
     run id per piece, places in driving order), and the pieces [lattice px].  A vertex
     whose origin (the nearest reachable lattice pixel) is not joined to it by a clear
     straight move has NO_WAY_IN as its origin: it is reached along the piece only.  A
     piece is cut where it passes under a lost body (``bodies`` [m], see
-    ``FleetWorld.under_body``)."""
+    ``FleetWorld.under_body``); ``lattice``: (blocked_padded, reachable) with them, if
+    already made (``lattice_round``)."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     pieces = needed_pieces(world.edge_runs, missed, fl.scale, cover_px,
@@ -198,8 +200,7 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
     if not pieces:
         return np.zeros((0, COLUMNS)), []
     # Origins and the moves from them as the robots plan them: round the lost bodies.
-    blocked, reachable = world.lattice_with_bodies(list(bodies)) if bodies else \
-        (fl.blocked_padded, fl.reachable)
+    blocked, reachable = lattice or lattice_round(world, bodies)
     _, (ir, ic) = ndimage.distance_transform_edt(~reachable, return_indices=True)
     h, w = reachable.shape
     rows, kept = [], []
@@ -228,6 +229,15 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
     return np.array(rows, dtype=float).reshape(-1, COLUMNS), kept
 
 
+def lattice_round(world: FleetWorld, bodies: tuple[tuple[float, float], ...]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(blocked_padded, reachable) of the planning lattice round the lost ``bodies`` [m]
+    (``FleetWorld.lattice_with_bodies``), the map's own without any."""
+    fl = world.floor
+    return world.lattice_with_bodies(list(bodies)) if bodies else \
+        (fl.blocked_padded, fl.reachable)
+
+
 def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
                      bodies: tuple[tuple[float, float], ...]) -> list[np.ndarray]:
     """The parts of a piece [lattice px] that keep out of every body's reach (see
@@ -254,12 +264,10 @@ def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
 
     for a, b in itertools.pairwise(piece):
         d = b - a
+        dd = float(d @ d)
         inside = []  # parameter intervals of the leg within a body's reach
-        for c in centres:
+        for c in centres if dd >= 1e-12 else ():
             f = a - c
-            dd = float(d @ d)
-            if dd < 1e-12:
-                continue
             # |a + t d - c| < reach for t between the roots of dd t^2 + 2 (f.d) t + f.f - r^2
             half, q = float(f @ d) / dd, (float(f @ f) - reach_px * reach_px) / dd
             if half * half - q > 0:
@@ -307,13 +315,12 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
         r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
         sweep_into(swept, np.column_stack([r, c]), cover_px)
     missed = world.fine_floor & ~swept
-    edge, pieces = edge_points(world, missed, bodies) if edge_pass else \
-        (np.zeros((0, COLUMNS)), [])
+    blocked, reachable = lattice_round(world, bodies)
+    edge, pieces = edge_points(world, missed, bodies, (blocked, reachable)) if edge_pass \
+        else (np.zeros((0, COLUMNS)), [])
     for piece in pieces:
         sweep_into(swept, piece / fl.scale, cover_px)
     missed = world.fine_floor & ~swept
-    blocked, reachable = world.lattice_with_bodies(list(bodies)) if bodies else \
-        (fl.blocked_padded, fl.reachable)
     candidates, origins = completion_candidates(reachable, blocked, fl.clear_radius_px)
     for xy in bodies:
         clear = ~world.under_body(world.to_xy(candidates), xy)
