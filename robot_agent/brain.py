@@ -196,8 +196,7 @@ class AgentBrain:
         where it is)."""
         self.bodies.pop(robot, None)
         if self.body_xy.pop(robot, None) is not None:  # no longer a body to route round
-            self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
-            self._tight = None
+            self._bodies_moved()
 
     def lost_peer(self, robot: str, x: float, y: float) -> None:
         """A peer is lost, its body standing at (x, y) [m]: it blocks exactly the cells
@@ -207,8 +206,7 @@ class AgentBrain:
             self.peers.pop(robot, None)
             self.bodies[robot] = np.nonzero(self.world.cells_under_body((x, y)))[0]
             self.body_xy[robot] = (x, y)
-            self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
-            self._tight = None
+            self._bodies_moved()
 
     def visit(self, points: np.ndarray) -> None:
         """Floor-completion points to sweep once the region's cells are covered: rows
@@ -274,6 +272,11 @@ class AgentBrain:
                 return self._chain_on(goal, route, blocked)
             self.given_up[GiveUp.NO_ROUTE] += 1
         return None
+
+    def _bodies_moved(self) -> None:
+        """The lost bodies changed: the lattice round them anew, the tight one when asked."""
+        self.lattice = self.world.lattice_with_bodies(list(self.body_xy.values()))
+        self._tight = None
 
     def _tight_lattice(self) -> tuple[np.ndarray, np.ndarray]:
         """The lattice with the lost bodies at their true size (no guard): routes that

@@ -160,16 +160,17 @@ class RobotBase:
             else:
                 approach = max((math.hypot(px, py) - d) / dt - v * along, 0.0)
         if along <= math.cos(AHEAD_RAD):
-            return bool(before) and self._crossing(theta, v, offset, (px, py))
+            return bool(before) and self._crossing(theta, v, offset, (px, py), stop_s)
         braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * dt
         return bool(d < p.radius_m + p.guard_m + braking + approach * stop_s)
 
     def _crossing(self, theta: float, v: float, offset: tuple[float, float],
-                  before: tuple[float, float]) -> bool:
+                  before: tuple[float, float], stop_s: float) -> bool:
         """A moving body off to the side (its surface at ``offset`` [m], ``before`` a
         tick ago) holds the robot if, both going on as they go, it would come within
-        CROSS_GAP_M of touching before the robot could stop, and the robot is off to
-        the side for it too (a robot that has this one ahead holds for it instead).
+        CROSS_GAP_M of touching before the robot could stop (in ``stop_s`` [s]), and the
+        robot is off to the side for it too (a robot that has this one ahead holds for
+        it instead).
         Two robots whose routes crossed at 28-50 degrees each saw the other off to the
         side until they touched (turtlebot3_world, two robots in the completion)."""
         p = self.params
@@ -184,7 +185,6 @@ class RobotBase:
         closing2 = ux * ux + uy * uy
         if closing2 < 1e-12:  # it keeps its distance (it drives alongside)
             return False
-        stop_s = abs(v) / p.controller.limits.max_accel_mps2 + dt
         t = min(max(-(dx * ux + dy * uy) / closing2, 0.0), stop_s + CROSS_AHEAD_S)
         return math.hypot(dx + ux * t, dy + uy * t) < p.radius_m + CROSS_GAP_M
 
