@@ -64,16 +64,38 @@ def test_no_reshare_for_the_last_few_points(world):
     assert book.revision == 0
 
 
-def test_an_idle_robots_unreached_points_are_given_up(world):
+def test_points_an_idle_robot_gave_up_go_to_the_nearest_robot_that_did_not(world):
     points = anchor_points(world, 10)
-    book = CompletionBook(["robot_1", "robot_2"], points, [0] * 4 + [1] * 6)
-    here = {"robot_1": points[0, :2], "robot_2": points[9, :2]}
-    assert book.reshare_if_idle(world, here, ["robot_1"])
+    robots = ["robot_1", "robot_2", "robot_3"]
+    book = CompletionBook(robots, points, [0] * 4 + [1] * 6)
+    here = {"robot_1": points[0, :2], "robot_2": points[6, :2],
+            "robot_3": points[1, :2] + [0.05, 0.0]}  # idle, by robot_1's points
+    assert book.reshare_if_idle(world, here, ["robot_1", "robot_3"])
+    assert not book.done.any()
+    assert (book.owner[:4] == 2).all()  # handed on to robot_3, not back to robot_1
+    assert book.given_up[:4, 0].all() and not book.given_up[4:].any()
+    assert book.pending("robot_1") + book.pending("robot_2") + book.pending("robot_3") == 10
+    # robot_3 gives them up too: the second give-up ends them; robot_2's six are split.
+    book.owner[4:] = 1
+    here = {r: here[r] for r in ("robot_2", "robot_3")}
+    assert book.reshare_if_idle(world, here, ["robot_3"])
     assert book.done[:4].all() and not book.done[4:].any()
-    assert book.pending("robot_1") + book.pending("robot_2") == 6
-    assert book.pending("robot_1") >= 2
-    assert not book.reshare_if_idle(world, here, ["robot_1", "robot_2"])  # all given up
-    assert book.done.all()
+    assert book.given_up[:4, 2].all() and not book.given_up[4:].any()
+    assert book.pending("robot_3") >= 1 and book.owner[6] == 1  # robot_2 keeps its next
+
+
+def test_a_point_is_handed_on_until_every_robot_there_gave_it_up(world):
+    points = anchor_points(world, 4)
+    book = CompletionBook(["robot_1", "robot_2"], points, [0, 0, 1, 1])
+    here = {"robot_1": points[0, :2], "robot_2": points[3, :2]}
+    assert book.reshare_if_idle(world, here, ["robot_1"])  # robot_1's two go to robot_2
+    assert book.pending("robot_2") == 4 and not book.done.any()
+    assert book.revision == 1
+    assert book.reshare_if_idle(world, here, ["robot_2"])  # its own two go to robot_1
+    assert book.done.tolist() == [True, True, False, False]
+    assert book.pending("robot_1") == 2
+    assert not book.reshare_if_idle(world, here, ["robot_1"])
+    assert book.done.all() and book.revision == 2
 
 
 def test_a_lost_robots_points_go_to_the_others(world):

@@ -38,6 +38,10 @@ from fleet.core.metrics import sweep_into
 # points that sweep at least this share of a cell.
 FLEET_MIN_GAIN_CELLS = 0.1
 MIN_RESHARE_POINTS = 3  # fewer points left with the busy robots: not worth a re-share
+# Robots that may give a point up before it counts as done: one that waited for a peer
+# parked by it, or found no route from where it stood, hands it to another (the peer
+# itself, often), and a second give-up ends it, so that no point goes round for good.
+GIVE_UPS = 2
 # Edge-pass pieces closer than this along a ring are driven as one [m]: a transit off
 # the wall and back, with its stops and turns, costs more than driving on along the
 # ring (2 m against 1 m: makespans -7.8..+2.3 %, faster on 10 of 13 shared maps).
@@ -54,12 +58,14 @@ class CompletionBook:
     points: np.ndarray
     owner: np.ndarray  # index into robots per point
     done: np.ndarray = field(init=False)
+    given_up: np.ndarray = field(init=False)  # (points, robots): who gave each point up
     revision: int = 0
 
     def __post_init__(self) -> None:
         self.points = as_visit_rows(self.points)
         self.owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
         self.done = np.zeros(len(self.points), dtype=bool)  # reached, or given up
+        self.given_up = np.zeros((len(self.points), len(self.robots)), dtype=bool)
         self._lead_in()
 
     def _lead_in(self) -> None:
@@ -102,6 +108,7 @@ class CompletionBook:
             self.points = np.concatenate([self.points, self.points[copies]])
             self.owner = np.concatenate([self.owner, np.array(owners, dtype=np.int64)])
             self.done = np.concatenate([self.done, np.zeros(len(copies), dtype=bool)])
+            self.given_up = np.concatenate([self.given_up, self.given_up[copies]])
 
     def points_of(self, robot: str) -> np.ndarray:
         """The points ``robot`` has still to visit, (n, COLUMNS)."""
@@ -141,33 +148,61 @@ class CompletionBook:
 
     def reshare_if_idle(self, world: FleetWorld, here: dict[str, np.ndarray],
                         idle: list[str]) -> bool:
-        """Split the points nobody has reached among the robots at ``here`` [m] when
-        robots have run out (``idle``: no points left on their lists) while others still
-        hold some.  An idle robot's own points that nobody reached were given up (no
-        collision-free route, or a peer parked by them): they are not handed out again.
-        Each busy robot keeps the point nearest to it, the one it most likely drives to."""
+        """Hand out again what idle robots (``idle``: no points left on their lists) did
+        not reach, and split the points nobody has reached among the robots at ``here``
+        [m] when robots have run out while others still hold some; True if any point
+        changed hands.  An idle robot's own unreached points were given up (no
+        collision-free route from where it stood, or a peer parked by them): each goes
+        to the nearest robot that has not given it up, up to ``GIVE_UPS`` give-ups
+        (the coordinator killed in a paced run on the bundled map: 13 points given up
+        one by one beside an idle peer, 0.72 m^2 missed).  Each busy robot keeps the
+        point nearest to it, the one it most likely drives to."""
         idle = [r for r in idle if r in here]
-        for r in idle:
-            self.done[(self.owner == self.robots.index(r)) & ~self.done] = True
+        changed = self._hand_on_given_up(here, idle)
+        idle = [r for r in idle if self.pending(r) == 0]
         busy = [r for r in here if r not in idle and self.pending(r) > 0]
-        if not idle or not busy:
-            return False
-        if sum(self.pending(r) for r in busy) < MIN_RESHARE_POINTS:
-            return False
-        todo = ~self.done
+        if not idle or not busy or sum(self.pending(r) for r in busy) < MIN_RESHARE_POINTS:
+            return self._changed(changed)
+        todo = ~self.done & ~self.given_up.any(axis=1)  # handed on: they stay where they went
         keep = np.zeros(len(self.points), dtype=bool)
         for r in busy:
-            mine = np.nonzero((self.owner == self.robots.index(r)) & todo)[0]
+            mine = np.nonzero((self.owner == self.robots.index(r)) & ~self.done)[0]
             gaps = np.hypot(*(self.points[mine, :2] - here[r]).T)
             keep[mine[int(np.argmin(gaps))]] = True
         share = np.nonzero(todo & ~keep)[0]
+        if not share.size:
+            return self._changed(changed)
         owners = share_points(world, self.points[share], here)
         if not set(owners) & set(idle):
-            return False  # the split leaves the idle robots out: nothing would change
+            return self._changed(changed)  # the split leaves the idle robots out
         self.owner[share] = [self.robots.index(o) for o in owners]
-        self._lead_in()
-        self.revision += 1
-        return True
+        return self._changed(True)
+
+    def _hand_on_given_up(self, here: dict[str, np.ndarray], idle: list[str]) -> bool:
+        """The idle robots' unreached points go to the nearest robot at ``here`` that has
+        not given them up; a point given up ``GIVE_UPS`` times, or by every robot
+        there, is done.  True if any point went to another robot."""
+        moved = False
+        left = [(i, self.robots.index(r)) for r in idle
+                for i in np.nonzero((self.owner == self.robots.index(r)) & ~self.done)[0]]
+        for i, j in left:
+            self.given_up[i, j] = True
+        for i, _ in left:
+            others = [o for o in here if not self.given_up[i, self.robots.index(o)]]
+            if self.given_up[i].sum() >= GIVE_UPS or not others:
+                self.done[i] = True
+                continue
+            gaps = [float(np.hypot(*(here[o] - self.points[i, :2]))) for o in others]
+            self.owner[i] = self.robots.index(others[int(np.argmin(gaps))])
+            moved = True
+        return moved
+
+    def _changed(self, changed: bool) -> bool:
+        """After points changed hands: runs split between robots led in, a new revision."""
+        if changed:
+            self._lead_in()
+            self.revision += 1
+        return changed
 
 
 def as_visit_rows(points) -> np.ndarray:
