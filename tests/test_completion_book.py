@@ -98,6 +98,26 @@ def test_a_point_is_handed_on_until_every_robot_there_gave_it_up(world):
     assert book.done.all() and book.revision == 2
 
 
+def test_a_long_leg_counts_driven_only_when_it_is_driven(world):
+    """Places 0-1-2 of a run along a wall, 1 m and 0.1 m apart: robots crossing the
+    ends of the 1 m leg on other ways leave it (and both its ends) to be driven; a
+    robot driving along it makes them done.  A leg from a point given up waits for
+    nothing."""
+    book = CompletionBook(["robot_1"], run_points(np.array([0.0, 1.0, 1.1]), 2.0), [0, 0, 0])
+    assert len(book.checks) == 4 and (book.check_leg == 1).all()  # 0.2 m apart
+    book.passed(np.array([[0.0, 2.01], [1.0, 1.99], [1.1, 2.0], [0.5, 2.2]]))
+    assert book.done.tolist() == [False, False, True] and book.reached.all()  # 2: a short leg
+    book.passed(np.array([[x, 2.005] for x in np.linspace(0.0, 0.7, 8)]))
+    assert book.done.tolist() == [False, False, True]  # the last 0.3 m not yet
+    book.passed(np.array([[0.81, 2.0]]))
+    assert book.done.all()
+    # The leg's far end given up (under a body): its near end is done once reached.
+    book = CompletionBook(["robot_1"], run_points(np.array([0.0, 1.0]), 2.0), [0, 0])
+    book.done[1] = True
+    book.passed(np.array([[0.0, 2.0]]))
+    assert book.done.all()
+
+
 def test_a_lost_robots_points_go_to_the_others(world):
     points = anchor_points(world, 12)
     book = CompletionBook(["robot_1", "robot_2", "robot_3"], points, [0] * 4 + [1] * 8)

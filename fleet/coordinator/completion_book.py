@@ -47,6 +47,9 @@ GIVE_UPS = 2
 # ring (2 m against 1 m: makespans -7.8..+2.3 %, faster on 10 of 13 shared maps).
 EDGE_JOIN_M = 2.0
 COLUMNS = 6  # x [m], y [m], origin row, origin col [lattice px], edge run (-1: none), place
+# An edge-pass leg longer than this is swept only when it is driven, not when its two
+# ends are passed on other ways: points this far apart along it must be passed too [m].
+LEG_CHECK_M = 0.2
 
 
 @dataclass
@@ -66,6 +69,9 @@ class CompletionBook:
         self.owner = np.asarray(self.owner, dtype=np.int64).reshape(-1)
         self.done = np.zeros(len(self.points), dtype=bool)  # reached, or given up
         self.given_up = np.zeros((len(self.points), len(self.robots)), dtype=bool)
+        self.reached = np.zeros(len(self.points), dtype=bool)
+        self.checks, self.check_leg = leg_checks(self.points)
+        self.check_passed = np.zeros(len(self.checks), dtype=bool)
         self._lead_in()
 
     def _lead_in(self) -> None:
@@ -109,6 +115,7 @@ class CompletionBook:
             self.owner = np.concatenate([self.owner, np.array(owners, dtype=np.int64)])
             self.done = np.concatenate([self.done, np.zeros(len(copies), dtype=bool)])
             self.given_up = np.concatenate([self.given_up, self.given_up[copies]])
+            self.reached = np.concatenate([self.reached, np.zeros(len(copies), dtype=bool)])
 
     def points_of(self, robot: str) -> np.ndarray:
         """The points ``robot`` has still to visit, (n, COLUMNS)."""
@@ -118,13 +125,34 @@ class CompletionBook:
         return int(((self.owner == self.robots.index(robot)) & ~self.done).sum())
 
     def passed(self, xy: np.ndarray) -> None:
-        """Robot centres [m] (n, 2) seen by the simulator: the points they reach are done."""
-        todo = np.nonzero(~self.done)[0]
+        """Robot centres [m] (n, 2) seen by the simulator: the points they reach are done,
+        an edge-pass point once the long legs into and out of it have been driven too
+        (their checks passed: ``leg_checks``).  A point was counted done when any robot
+        passed it, so a 2 m leg along a wall whose two ends robots crossed in transit
+        was dropped from every list and never driven (the bundled map, a robot killed
+        in the completion: 0.32 m^2; turtlebot3_house: 0.29 m^2 along one wall)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        todo = np.nonzero(~self.done)[0]
         if not todo.size or not xy.size:
             return
-        gap = np.hypot(*(self.points[todo, None, :2] - xy[None, :, :]).transpose(2, 0, 1))
-        self.done[todo[(gap <= REACH_M).any(axis=1)]] = True
+        self.reached[todo[_near(self.points[todo, :2], xy)]] = True
+        open_checks = np.nonzero(~self.check_passed)[0]
+        if open_checks.size:
+            self.check_passed[open_checks[_near(self.checks[open_checks], xy)]] = True
+        self._reached_done()
+
+    def _reached_done(self) -> None:
+        """Reached points whose long legs have been driven (or lead to nothing left to
+        drive: an end given up, or under a body) are done."""
+        todo = ~self.done & self.reached
+        if not todo.any():
+            return
+        key = _leg_key(self.points)
+        abandoned = np.unique(key[self.done & ~self.reached])
+        legs = np.unique(key[self.check_leg[~self.check_passed]])
+        legs = legs[~np.isin(legs, abandoned) & ~np.isin(legs - 1, abandoned)]
+        waiting = (self.points[:, 4] >= 0) & (np.isin(key, legs) | np.isin(key + 1, legs))
+        self.done[todo & ~waiting] = True
 
     def robot_lost(self, robot: str, world: FleetWorld, here: dict[str, np.ndarray],
                    body_xy: tuple[float, float] | None = None) -> bool:
@@ -203,6 +231,40 @@ class CompletionBook:
             self._lead_in()
             self.revision += 1
         return changed
+
+
+def _near(points: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Which of ``points`` (n, 2) [m] lie within REACH_M of any of ``xy`` (m, 2) [m]."""
+    out = np.zeros(len(points), dtype=bool)
+    low, high = xy.min(axis=0) - REACH_M, xy.max(axis=0) + REACH_M
+    box = np.nonzero(((points >= low) & (points <= high)).all(axis=1))[0]  # one batch's
+    if box.size:
+        gap = np.hypot(*(points[box, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        out[box] = (gap <= REACH_M).any(axis=1)
+    return out
+
+
+def _leg_key(points: np.ndarray) -> np.ndarray:
+    """One integer per (edge run, place): places of a run are consecutive keys."""
+    return points[:, 4].astype(np.int64) * (1 << 32) + points[:, 5].astype(np.int64)
+
+
+def leg_checks(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Check points [m] (n, 2) along the edge-pass legs longer than LEG_CHECK_M (each
+    run's consecutive places), at most LEG_CHECK_M apart, and for each the index of
+    the point its leg leads to."""
+    at = {(int(p[4]), int(p[5])): i for i, p in enumerate(points) if p[4] >= 0}
+    checks, legs = [], []
+    for (run, place), i in at.items():
+        j = at.get((run, place - 1))
+        if j is None:
+            continue
+        a, b = points[j, :2], points[i, :2]
+        n = math.ceil(float(np.hypot(*(b - a))) / LEG_CHECK_M)
+        for k in range(1, n):
+            checks.append(a + (b - a) * k / n)
+            legs.append(i)
+    return np.array(checks, dtype=float).reshape(-1, 2), np.array(legs, dtype=np.int64)
 
 
 def as_visit_rows(points) -> np.ndarray:
