@@ -9,7 +9,13 @@ import pytest
 from checkers import continuous_coverage
 from conftest import BUNDLED_MAP, SMALL_MAP
 
-from fleet.core.fine_coverage import fine_coverage, fine_scale, lower_bound_s
+from fleet.core.fine_coverage import (
+    fine_coverage,
+    fine_floor,
+    fine_scale,
+    lower_bound_s,
+    missed_pixels,
+)
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
@@ -38,6 +44,26 @@ def test_an_empty_room_has_the_floor_geometry_says(tmp_map, resolution):
     assert fc.floor_m2 == pytest.approx(1.2 * 2.0 - (4 - math.pi) * r * r, rel=2e-3)
     band = 0.9 * w + math.pi * r * r  # a capsule of length 0.9 m
     assert fc.covered_m2 == pytest.approx(band, rel=1e-2)
+
+
+def test_a_strip_along_a_wall_is_missed_where_pixel_centres_see_it_swept(tmp_map):
+    """A lane 0.17 m from a room's bottom wall sweeps the centres of the pixels next to
+    the wall (0.025 m from it), not the 2 cm strip below them: those pixels are
+    missed; along the wall 4 mm beyond the radius, as the edge pass drives, nothing is."""
+    occ = room(tmp_map, 40, 40)  # 2 m x 2 m
+    ox, oy = occ.pixel_to_world(np.array(2.0 + occ.shape[0] - 4), np.array(2.0))
+    x0, y0 = float(ox), float(oy)  # the room's lower-left corner [m]
+    ff = fine_floor(occ, 0.15, np.array([[x0 + 1.0, y0 + 1.0]]))
+    xs = np.linspace(x0 + 0.5, x0 + 1.5, 101)
+    lane = np.column_stack([xs, np.full_like(xs, y0 + 0.175)])
+    bottom = occ.shape[0] - 3  # the row of pixels next to the wall
+    band = np.s_[bottom - 5:bottom + 1, 14:26]  # under the lane's middle 0.6 m
+    missed = missed_pixels(ff, occ, [lane], 0.15)[band]
+    assert missed[-1].all() and not missed[:-1].any()
+    _, wall_row_y = occ.pixel_to_world(np.array(bottom + 0.5), np.array(20.5))
+    assert float(wall_row_y) == pytest.approx(y0 + 0.025)  # swept by its centre: 0.145 m
+    edge = np.column_stack([xs, np.full_like(xs, y0 + 0.154)])
+    assert not missed_pixels(ff, occ, [edge], 0.15)[band].any()
 
 
 def test_lower_bound_is_area_over_fleet_sweep_rate():

@@ -29,6 +29,7 @@ from fleet.core.completion import (
     completion_candidates,
 )
 from fleet.core.edge_pass import needed_pieces
+from fleet.core.fine_coverage import missed_pixels
 from fleet.core.fleet_world import BODY_GUARD_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
 from fleet.core.geometry import segment_is_clear
@@ -404,14 +405,12 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
     when the points chosen there were dropped afterwards)."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
-    swept = np.zeros(fl.occ.shape, dtype=bool)
-    for traj in rows.values():
-        if len(traj) < 2:
-            continue
-        xy = np.array(traj)[:, 1:3]
-        r, c = fl.occ.world_to_pixel(xy[:, 0], xy[:, 1])
-        sweep_into(swept, np.column_stack([r, c]), cover_px)
-    missed = world.fine_floor & ~swept
+    paths = [np.array(traj)[:, 1:3] for traj in rows.values() if len(traj) >= 2]
+    if world.fine is not None:
+        missed = missed_pixels(world.fine, fl.occ, paths, fl.robot.width_m / 2)
+    else:
+        missed = np.zeros(fl.occ.shape, dtype=bool)
+    swept = ~missed
     blocked, reachable = lattice_round(world, bodies)
     edge, pieces = edge_points(world, missed, bodies, (blocked, reachable)) if edge_pass \
         else (np.zeros((0, COLUMNS)), [])

@@ -16,7 +16,7 @@ import numpy as np
 from decomposition import spread_cells
 from fleet.core.coverage_grid import CoverageGrid
 from fleet.core.edge_pass import boundary_rings, clear_runs
-from fleet.core.fine_coverage import fine_floor
+from fleet.core.fine_coverage import FineFloor, fine_floor
 from fleet.core.floor import Floor, coverage_grid, prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import shortcut_polyline
@@ -63,19 +63,23 @@ class FleetWorld:
             fl.lattice.resolution_m
 
     @cached_property
+    def fine(self) -> FineFloor | None:
+        """The floor the true radius reaches on the fine grid the coverage figure uses
+        (``fleet.core.fine_coverage``), or None on a map without free pixels."""
+        fl = self.floor
+        start = self.to_xy(np.array([fl.start_px], dtype=float) + 0.5)
+        return fine_floor(fl.occ, fl.robot.radius_m - PLANNING_CLEARANCE_M, start)
+
+    @cached_property
     def fine_floor(self) -> np.ndarray:
         """The map pixels whose centre lies on the floor the true radius reaches,
         judged on the fine grid the coverage figure uses (``fleet.core.fine_coverage``).
         On map pixels the true radius does not pass where a gap is a few centimetres
         wider than the robot: the floor of such a recess was counted against the fleet
         but never handed out (hbrs_c069_lab: 0.4 m^2 in three recesses)."""
-        fl = self.floor
-        radius_m = fl.robot.radius_m - PLANNING_CLEARANCE_M
-        start = self.to_xy(np.array([fl.start_px], dtype=float) + 0.5)
-        fine = fine_floor(fl.occ, radius_m, start)
-        if fine is None:
+        if self.fine is None:
             return self.measured_floor
-        return fine.at_pixel_centres(fl.occ.shape) | self.measured_floor
+        return self.fine.at_pixel_centres(self.floor.occ.shape) | self.measured_floor
 
     @cached_property
     def edge_runs(self) -> list[np.ndarray]:
