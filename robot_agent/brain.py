@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from fleet.core.choices import Rule
 from fleet.core.completion import NO_WAY_IN, REACH_M
@@ -60,6 +61,9 @@ OFF_ANCHOR_M = 0.05  # a robot this far from its cell's anchor gets a checked le
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
 YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
+# An idle robot keeps this far from uncovered cells' anchors [m]: a peer driving to one
+# from a neighbour passes within its base's stopping zone of a robot closer.
+PARK_CLEAR_M = 0.6
 # A move to a cell asks its base for NEAR_END this far before the anchor [m]: braking
 # from full speed takes 0.09 m plus a tick, so a move planned then drives on through.
 LOOKAHEAD_M = 0.15
@@ -520,19 +524,22 @@ class AgentBrain:
         return escape_path(self.world.grid, self.world.grid.graph_csr(), self.state, blocked)
 
     def _parking_route(self) -> list[int]:
-        """An idle robot whose body blocks uncovered cells (its cell and all 8 neighbours:
-        a peer driving to a diagonal neighbour passes within the base's stop zone of it)
-        moves to the nearest cell where it blocks none.  Edge neighbours alone left a
-        robot parked diagonally to the last cell, which its owner never reached
-        (aws_bookstore, 3 robots: stalled with one cell left)."""
+        """An idle robot standing within PARK_CLEAR_M of an uncovered cell's anchor moves
+        to the nearest cell that is not.  Its cell and 8 neighbours alone left a robot
+        parked diagonally to the last cell, which its owner never reached (aws_bookstore,
+        3 robots: stalled with one cell left), and one parked 0.52 m from a cell its
+        peer's base would not drive to past it (the bundled map, a robot lost at 2 s:
+        stalled with 5 cells left, the peer blocked by the idle robot for 300 s)."""
         grid = self.world.grid
-        around = grid.neighbours
-        uncovered = ~self.known_covered
-        blocks_work = uncovered.copy()
-        has = around >= 0
-        blocks_work |= (has & uncovered[np.where(has, around, 0)]).any(axis=1)
-        if not blocks_work[self.state.cell]:
+        uncovered = np.flatnonzero(~self.known_covered)
+        if not uncovered.size:
             return []
+        clear_px = PARK_CLEAR_M / self.world.floor.lattice.resolution_m
+        todo = grid.anchors[uncovered]
+        if np.hypot(*(todo - grid.anchors[self.state.cell]).T).min() > clear_px:
+            return []
+        near, _ = cKDTree(todo).query(grid.anchors, distance_upper_bound=clear_px)
+        blocks_work = np.isfinite(near)
         blocked = self.blocked_cells()
         mask = np.zeros(grid.n_cells, dtype=bool)
         mask[sorted(blocked)] = True

@@ -15,7 +15,13 @@ from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
-from robot_agent.brain import BLOCKED_AVOID_M, MAX_STRIKES, VISIT_TOLERANCE_M, AgentBrain
+from robot_agent.brain import (
+    BLOCKED_AVOID_M,
+    MAX_STRIKES,
+    PARK_CLEAR_M,
+    VISIT_TOLERANCE_M,
+    AgentBrain,
+)
 
 
 @pytest.fixture(scope="module")
@@ -366,3 +372,31 @@ def test_a_robot_beside_a_lost_body_by_a_wall_is_routed_round_the_body(world):
     steps = np.linspace(0, 1, 100)[:, None, None]
     along = route[:-1][None] + steps * (route[1:] - route[:-1])[None]
     assert np.hypot(*(along - body).reshape(-1, 2).T).min() >= 0.30
+
+
+def test_an_idle_robot_parks_clear_of_the_cells_left(world):
+    """An idle robot standing within PARK_CLEAR_M of a cell still to cover, but not on a
+    neighbour of it, drives to the nearest cell clear of it; one clear already stays
+    (the bundled map, a robot lost at 2 s: an idle robot 0.52 m from a peer's last cell
+    held that peer's base up until the run stalled)."""
+    _, world = world
+    grid = world.grid
+    res = world.floor.lattice.resolution_m
+    target = int(np.argmax((grid.neighbours >= 0).all(axis=1)))  # 8 neighbours
+    gaps = np.hypot(*(grid.anchors - grid.anchors[target]).T) * res
+    ring = set(grid.neighbours[target].tolist())
+    near = [c for c in np.argsort(gaps) if 0.4 < gaps[c] < PARK_CLEAR_M and c not in ring]
+    far = [c for c in np.argsort(gaps) if gaps[c] > PARK_CLEAR_M + 0.3]
+    assert near and far
+    for start, moves in ((int(near[0]), True), (int(far[0]), False)):
+        brain = AgentBrain(world, "robot_2", rank=1)
+        brain.assign([], 1)
+        brain.merge_coverage([c for c in range(world.n_cells) if c != target])
+        x0, y0 = world.anchor_xy(start)
+        decision = brain.decide(EventKind.WAKE, 0, x0, y0)
+        if not moves:
+            assert len(decision.waypoints) == 0 and not brain.route
+            continue
+        goal = brain.route[-1] if brain.route else brain.target
+        assert goal >= 0 and len(decision.waypoints)
+        assert np.hypot(*(grid.anchors[goal] - grid.anchors[target])) * res > PARK_CLEAR_M
