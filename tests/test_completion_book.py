@@ -118,6 +118,21 @@ def test_a_long_leg_counts_driven_only_when_it_is_driven(world):
     assert book.done.all()
 
 
+def test_a_long_leg_under_a_body_lost_later_waits_for_nothing_there(world):
+    """A body lost in the middle of a 1.2 m leg whose ends robots reached: the checks
+    under it count as passed (no robot can drive there), the rest must still be driven."""
+    xs = world.to_xy(world.grid.anchors)
+    y = float(xs[0, 1])
+    book = CompletionBook(["robot_1", "robot_2"], run_points(np.array([-0.6, 0.6]), y), [0, 0])
+    book.passed(np.array([[-0.6, y], [0.6, y]]))
+    assert not book.done.any()
+    here = {"robot_1": np.array([-0.6, y])}
+    book.robot_lost("robot_2", world, here, (0.0, y + 0.05))
+    assert not book.done.any()  # the checks 0.4-0.6 m from the body still open
+    book.passed(np.array([[x, y] for x in (-0.4, 0.4)]))
+    assert book.done.all()
+
+
 def test_a_lost_robots_points_go_to_the_others(world):
     points = anchor_points(world, 12)
     book = CompletionBook(["robot_1", "robot_2", "robot_3"], points, [0] * 4 + [1] * 8)

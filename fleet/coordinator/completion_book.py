@@ -165,6 +165,9 @@ class CompletionBook:
             if under.any():
                 self.done[under] = True
                 self.revision += 1
+            if len(self.checks):  # a leg under the body is driven no more than its ends
+                self.check_passed |= world.under_body(self.checks, body_xy)
+                self._reached_done()
         mine = np.nonzero((self.owner == self.robots.index(robot)) & ~self.done)[0]
         here = {r: xy for r, xy in here.items() if r != robot}
         if not mine.size or not here:
