@@ -38,6 +38,7 @@ from recordings import last_scalar, recording_contents
 from fleet import bus, cli
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.journal import read_journal, replay
+from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_scenario import (
     FleetScenario,
     RobotStart,
@@ -96,6 +97,10 @@ def check_record(out: Path) -> dict:
     r0, c0 = to_pixel(occ, start[1:2], start[2:3])
     floor = reachable_floor(occ, (r0[0], c0[0]), 3.0, 3.0)
     coverage = 100.0 * (disk_union(occ.shape, r, c, 3.0) & floor).sum() / floor.sum()
+    # On the 1 cm grid, of the floor the lost bodies (where they stand last) leave.
+    bodies = np.array([trajs[b][-1, 1:3] for b in record["params"]["lost"] if b in trajs])
+    fine = fine_coverage(occ, record["robot_radius_m"], record["coverage_width_m"],
+                         list(trajs.values()), bodies.reshape(-1, 2)).coverage_pct
     ids = sorted(trajs)
     by_time = [{round(t, 3): (x, y) for t, x, y, _ in trajs[i]} for i in ids]
     for i in range(len(ids)):
@@ -104,7 +109,7 @@ def check_record(out: Path) -> dict:
             gaps = [np.hypot(by_time[i][t][0] - by_time[j][t][0],
                              by_time[i][t][1] - by_time[j][t][1]) for t in common]
             assert min(gaps) >= 0.30 - 1e-4  # centres never closer than two radii
-    return {"record": record, "coverage": coverage}
+    return {"record": record, "coverage": coverage, "fine_coverage": fine}
 
 
 def no_process_left(marker: str) -> bool:

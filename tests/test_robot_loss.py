@@ -1,6 +1,8 @@
 """A robot lost at any moment, through the bus (issue 13, item 1): a robot's agent is
 killed (SIGKILL) in each phase of a run, lockstep and paced, at a moment drawn from a
-seeded generator; the others cover the floor without it.
+seeded generator; the others cover the floor without it: the run completes with exit 0,
+99 % or more of the floor the body leaves swept (1 cm grid), no collision, no process
+left.  The bundled map with the edge pass on, as ``fleet up`` runs it.
 
 The moment is counted in trajectory batches the coordinator has journaled (one per
 second of sim time), so the draw fixes the phase and roughly the sim time; in lockstep
@@ -19,7 +21,7 @@ from enum import StrEnum
 import msgspec
 import numpy as np
 import pytest
-from conftest import BUNDLED_MAP, SMALL_MAP
+from conftest import BUNDLED_MAP
 from test_fleet_runtime import (
     check_record,
     journal_lines,
@@ -30,10 +32,9 @@ from test_fleet_runtime import (
 
 from fleet.run.up import launch, stop_all
 
-# turtlebot3_world with 3 robots takes 314 s of sim time: 8 s of wall time paced at 40x,
-# about 2 s in lockstep, too short a completion phase to be hit from outside; the
-# bundled map's (1661 s) lasts seconds.
-SMALL, BUNDLED = (SMALL_MAP, 300), (BUNDLED_MAP, 1600)  # (map, batches of a run)
+# The bundled map with 3 robots and the edge pass takes about 2,070 s of sim time:
+# about 15 s of wall time in lockstep, 55 s paced at 40x.
+BATCHES = 2070  # of a run without a fault (one per second of sim time)
 
 
 class Phase(StrEnum):
@@ -60,9 +61,9 @@ def wait_journal(path, lines: int, deadline_s: float) -> None:
         time.sleep(0.005)
 
 
-# Start-up and mid-sweep in lockstep, the completion tour paced (all eight phase x mode
-# pairs pass too, but cost two more minutes of the suite; the early phase is the
-# in-process kill test's, test_fleet_loop.py).
+# Start-up and mid-sweep in lockstep, the completion tour paced; every phase in both
+# modes is benchmarks/bench_faults.py's (the early phase is also the in-process kill
+# test's, test_fleet_loop.py).
 CASES = [(Phase.START, None), (Phase.MID, None), (Phase.COMPLETION, 40.0)]
 
 
@@ -71,10 +72,10 @@ CASES = [(Phase.START, None), (Phase.MID, None), (Phase.COMPLETION, 40.0)]
 def test_a_robot_lost_in_any_phase_leaves_the_floor_to_the_others(tmp_path, phase, speed):
     rng = np.random.default_rng([list(Phase).index(phase), 0 if speed is None else 1])
     victim = f"robot_{int(rng.integers(1, 4))}"
-    map_path, batches = BUNDLED if speed is None and phase == Phase.COMPLETION else SMALL
-    at = kill_moment(phase, rng, batches)
+    at = kill_moment(phase, rng, BATCHES)
     out = tmp_path / "run"
-    scenario = msgspec.structs.replace(scenario_for(out, map_path=map_path), speed=speed)
+    scenario = msgspec.structs.replace(
+        scenario_for(out, map_path=BUNDLED_MAP, edge_pass=True), speed=speed)
     procs, _ = launch(scenario, out)
     try:
         journal = out / "journal.jsonl"
@@ -101,5 +102,5 @@ def test_a_robot_lost_in_any_phase_leaves_the_floor_to_the_others(tmp_path, phas
         assert record["params"]["lost"] == [victim]
         assert f"{victim} lost" in (out / "coordinator.log").read_text()
     assert record["completed"] is True
-    assert result["coverage"] >= 95.0
+    assert result["fine_coverage"] >= 99.0, result["fine_coverage"]
     assert no_process_left(str(out / "scenario.json"))
