@@ -118,6 +118,21 @@ def test_a_long_leg_counts_driven_only_when_it_is_driven(world):
     assert book.done.all()
 
 
+def test_a_copy_dropped_as_a_duplicate_waives_no_leg(world):
+    """A place held twice (its original and a lead-in copy) whose copy is dropped: the
+    long leg from it still waits to be driven."""
+    book = CompletionBook(["robot_1"], run_points(np.array([0.0, 1.0]), 2.0), [0, 0])
+    book.points = np.concatenate([book.points, book.points[:1]])
+    book.owner = np.concatenate([book.owner, [0]])
+    book.done = np.concatenate([book.done, [True]])  # the copy, dropped
+    book.reached = np.concatenate([book.reached, [False]])
+    book.passed(np.array([[0.0, 2.0], [0.0, 2.1]]))
+    book.passed(np.array([[1.0, 2.0], [1.0, 2.1]]))
+    assert book.done.tolist() == [False, False, True]
+    book.passed(np.array([[x, 2.0] for x in np.linspace(0.0, 1.0, 11)]))
+    assert book.done.all()
+
+
 def test_a_long_leg_under_a_body_lost_later_waits_for_nothing_there(world):
     """A body lost in the middle of a 1.2 m leg whose ends robots reached: the checks
     under it count as passed (no robot can drive there), the rest must still be driven."""

@@ -149,7 +149,10 @@ class CompletionBook:
         if not todo.any():
             return
         key = _leg_key(self.points)
-        abandoned = np.unique(key[self.done & ~self.reached])
+        # A place is abandoned when no copy of it is pending or reached: a copy dropped
+        # as a duplicate of one a robot still holds abandons nothing (it once waived a
+        # 4.5 m leg along a wall, the bundled map: 0.54 m^2 missed).
+        abandoned = np.setdiff1d(key[self.done & ~self.reached], key[~self.done | self.reached])
         legs = np.unique(key[self.check_leg[~self.check_passed]])
         legs = legs[~np.isin(legs, abandoned) & ~np.isin(legs - 1, abandoned)]
         waiting = (self.points[:, 4] >= 0) & (np.isin(key, legs) | np.isin(key + 1, legs))
