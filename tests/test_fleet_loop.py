@@ -309,6 +309,34 @@ def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
     assert np.array_equal(brain.lattice[1], world.floor.reachable)  # and no longer do
 
 
+def test_what_a_lost_robot_swept_counts_but_its_stale_intent_does_not(small_world):
+    """An intent of a lost robot (an agent back from a cut link sends its claims just
+    before the batch that says it is back) adds the cells it swept, which its peers
+    heard too, but not its pose or mode; a forged claim from it is refused as any other.
+    The claim was once dropped, and every robot waited for that cell until the run
+    stalled (turtlebot3_world, a partitioned agent, 1 cell left)."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    rows = {r: [[0.05, *starts[r][:2], 0.0]] for r in robots}
+    policy.on_batch(TrajectoryMsg(tick=1, rows=rows))
+    policy.on_batch(TrajectoryMsg(tick=20, rows=rows, lost=["robot_2"]))
+    x, y = starts["robot_2"][:2]
+    here = world.cell_of(x, y)
+    far = int(np.argmax(np.hypot(*(world.anchors_xy - [x, y]).T)))
+    assert not policy.book.covered[here]
+    policy.on_intent(IntentMsg(robot="robot_2", seq=5, tick=25, cell=here, mode="moving",
+                               x=x, y=y, covered=[here]))
+    policy.on_intent(IntentMsg(robot="robot_2", seq=6, tick=26, cell=here, mode="idle",
+                               x=x, y=y, covered=[far]))  # not near it: refused
+    ack = policy.on_batch(TrajectoryMsg(tick=40, rows=rows, rejoined=["robot_2"]))
+    assert policy.book.covered[here] and not policy.book.covered[far]
+    assert policy.refused["robot_2"] == 1
+    assert "robot_2" not in policy.intents and ack.rejoined == ["robot_2"]
+    assert here not in ack.assignments["robot_2"]
+
+
 def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_lost(small_world):
     """robot_3's agent dies just after the cells are covered, before it has heard of its
     completion points: its last intent says idle with none.  That stale intent must not

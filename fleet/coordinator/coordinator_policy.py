@@ -80,8 +80,9 @@ class CoordinatorPolicy:
     # -- what the coordinator hears ---------------------------------------------------
     def on_intent(self, msg: IntentMsg) -> None:
         """An agent's intent (its mode and newly covered cells), taken with the next
-        batch, once that batch's rows show where its robot was."""
-        if msg.robot in self.rows and msg.robot not in self.lost:
+        batch, once that batch's rows show where its robot was (of a lost robot, only
+        its covered cells)."""
+        if msg.robot in self.rows:
             self.pending.append(msg)
 
     def plausible(self, msg: IntentMsg) -> bool:
@@ -95,13 +96,19 @@ class CoordinatorPolicy:
 
     def _take_intents(self) -> None:
         for msg in self.pending:
-            if msg.robot in self.lost:
-                continue
             if not self.plausible(msg):
                 self.refused[msg.robot] += 1
                 self.log.append(f"t={self.t:.1f} refused an intent of {msg.robot}: "
                                 f"{len(msg.covered)} cells claimed from ({msg.x:.2f}, "
                                 f"{msg.y:.2f}) m, which its trajectory did not come near")
+                continue
+            if msg.robot in self.lost:
+                # What it swept is swept (its peers heard the claim and count the cells
+                # covered), but its pose and mode are stale: an agent back from a cut
+                # link sent its claim of a cell just before it counted as back, the
+                # coordinator dropped it, and everyone waited for that cell for good
+                # (turtlebot3_world, a partitioned agent: stalled with 1 cell left).
+                self.book.merge(msg.covered)
                 continue
             current = self.intents.get(msg.robot)
             if current is None or msg.seq > current.seq:  # one sent again may come late
