@@ -283,17 +283,24 @@ def test_claims_lie_within_reach_of_the_claimer(small_world):
     assert not world.claims_near([-1], (x, y))
 
 
-def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
-    """robot_2 is lost (its agent froze), then its agent is back: its body stops
-    blocking cells, the remaining cells are split among all three again, and its peers
-    hear that it rejoined."""
-    _occ, world = small_world
+def policy_with_robot_2_lost(world) -> tuple[CoordinatorPolicy, dict, dict, AckMsg]:
+    """A 3-robot policy whose robots stand at their starts, robot_2 lost at tick 20:
+    (policy, starts, the rows of each batch, the loss's ack)."""
     starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
     robots = sorted(starts)
     policy = CoordinatorPolicy(world, robots, starts)
     rows = {r: [[0.05, *starts[r][:2], 0.0]] for r in robots}
     policy.on_batch(TrajectoryMsg(tick=1, rows=rows))
     ack = policy.on_batch(TrajectoryMsg(tick=20, rows=rows, lost=["robot_2"]))
+    return policy, starts, rows, ack
+
+
+def test_a_lost_robot_that_comes_back_gets_work_again(small_world):
+    """robot_2 is lost (its agent froze), then its agent is back: its body stops
+    blocking cells, the remaining cells are split among all three again, and its peers
+    hear that it rejoined."""
+    world = small_world[1]
+    policy, starts, rows, ack = policy_with_robot_2_lost(world)
     assert "robot_2" in ack.lost and "robot_2" not in ack.assignments
     assert policy.book.blocked.any()  # under its body
     ack = policy.on_batch(TrajectoryMsg(tick=40, rows=rows, rejoined=["robot_2"]))
@@ -315,13 +322,8 @@ def test_what_a_lost_robot_swept_counts_but_its_stale_intent_does_not(small_worl
     heard too, but not its pose or mode; a forged claim from it is refused as any other.
     The claim was once dropped, and every robot waited for that cell until the run
     stalled (turtlebot3_world, a partitioned agent, 1 cell left)."""
-    _occ, world = small_world
-    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
-    robots = sorted(starts)
-    policy = CoordinatorPolicy(world, robots, starts)
-    rows = {r: [[0.05, *starts[r][:2], 0.0]] for r in robots}
-    policy.on_batch(TrajectoryMsg(tick=1, rows=rows))
-    policy.on_batch(TrajectoryMsg(tick=20, rows=rows, lost=["robot_2"]))
+    world = small_world[1]
+    policy, starts, rows, _ = policy_with_robot_2_lost(world)
     x, y = starts["robot_2"][:2]
     here = world.cell_of(x, y)
     far = int(np.argmax(np.hypot(*(world.anchors_xy - [x, y]).T)))
