@@ -163,7 +163,7 @@ class AgentBrain:
         self.last_tick = 0
         self.avoid: dict[int, int] = {}  # cell -> ticks left
         self.visits: list[np.ndarray] = []  # floor-completion points, see visit()
-        self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, see visit()
+        self.tried: list[np.ndarray] = []  # (x, y) [m] of points set out for, not reached
         self.chain: list[np.ndarray] = []  # the edge-pass points of the route out
         self.points_seen = 0  # the coordinator's last hand-out of points applied
         self.resume: tuple[int, int] | None = None  # origin pixel of the visit we stand at
@@ -219,9 +219,9 @@ class AgentBrain:
         the point (NO_WAY_IN: none does, the point is driven to along its run); points
         of one edge-pass run (run >= 0) are driven one after the other.
         A new list replaces the old one; the point the robot is driving to and the
-        points it has set out for before (reached, or given up: no route, stuck on the
-        way) are left out, so a re-shared list cannot send it round the same failure
-        again."""
+        points it has set out for and not reached (given up: no route, stuck on the
+        way, a peer parked by it) are left out, so a re-shared list cannot send it
+        round the same failure again."""
         points = np.asarray(points, dtype=float)
         if points.size and points.reshape(len(points), -1).shape[1] == 4:  # lone points
             points = np.column_stack([points.reshape(-1, 4), np.full(len(points), -1.0),
@@ -360,6 +360,17 @@ class AgentBrain:
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) points [m] as lattice pixels (row, col)."""
         return np.column_stack(self.world.floor.lattice.world_to_pixel(xy[:, 0], xy[:, 1]))
+
+    def _reached_chain(self) -> None:
+        """The route out reached its points: they are no longer tried (given up), so a
+        list that hands them out again is driven.  The coordinator hands out a reached
+        edge-pass point again while the long leg into or out of it is undriven (this
+        robot crossed it from elsewhere); left out as tried, the leg was never driven
+        (turtlebot3_world: a 1.9 m leg along the top wall, 0.045 m^2 missed)."""
+        if self.chain and self.tried:
+            reached = np.array([p[:2] for p in self.chain])
+            self.tried = [t for t in self.tried if np.hypot(*(reached - t).T).min() > 1e-9]
+        self.chain = []
 
     def _give_back(self, x: float, y: float) -> None:
         """A route to visit points given up at (x, y) [m]: its points after the one
@@ -619,7 +630,7 @@ class AgentBrain:
                 self.resume = None
             else:
                 self.resume, self.resume_at = self.pending_resume, (x, y)
-                self.chain = []
+                self._reached_chain()
         elif (event == EventKind.WAKE and self.driving) or event == EventKind.REJOINED:
             # The base stands without a route: the answer that gave it one never came
             # (lost with a restarted coordinator, the router), or this robot counted as

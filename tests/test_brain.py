@@ -400,3 +400,35 @@ def test_an_idle_robot_parks_clear_of_the_cells_left(world):
         goal = brain.route[-1] if brain.route else brain.target
         assert goal >= 0 and len(decision.waypoints)
         assert np.hypot(*(grid.anchors[goal] - grid.anchors[target])) * res > PARK_CLEAR_M
+
+
+def test_points_reached_before_are_driven_when_handed_out_again(world):
+    """The coordinator hands a reached edge-pass point out again while the long leg
+    into or out of it is undriven (the robot came to it from elsewhere): the robot
+    drives to it and on along the run, instead of leaving it out as tried
+    (turtlebot3_world: a 1.9 m leg along the top wall was never driven, 0.045 m^2
+    missed).  A point it gave up stays left out."""
+    _, world = world
+    anchors = world.anchors_xy
+    rows = {"robot_1": [(float(k), x, y, 0.0) for k, (x, y) in enumerate(anchors)]}
+    points = completion_book(world, rows, ["robot_1"]).points
+    run = points[points[:, 4] == points[0, 4]][:6]
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.visit(run)
+    origin = world.floor.lattice.pixel_to_world(run[0, 2] + 0.5, run[0, 3] + 0.5)
+    brain.decide(EventKind.WAKE, 0, float(origin[0]), float(origin[1]), 1)
+    assert len(brain.chain) == len(run)
+    end = run[-1]
+    brain.decide(EventKind.DONE, 100, float(end[0]), float(end[1]), 2, 1)
+    assert not brain.chain and not brain.visits
+    brain.visit(run[-2:])  # the last leg, undriven as far as the coordinator knows
+    assert len(brain.visits) == 2
+    route = brain.decide(EventKind.WAKE, 110, float(end[0]), float(end[1]), 3).waypoints
+    assert len(brain.chain) == 2
+    assert all(np.hypot(*(route - p[:2]).T).min() < 1e-9 for p in run[-2:])
+    # Given up where it stood (held by the point): that one is left out of a new list.
+    held = brain.chain[0]
+    brain.decide(EventKind.BLOCKED, 120, float(held[0]), float(held[1]), 4, 3)
+    brain.visit(run[-2:])
+    assert not any(np.allclose(p[:2], held[:2]) for p in brain.visits)
