@@ -691,7 +691,8 @@ class AgentBrain:
                 move.tolerance_m = VISIT_TOLERANCE_M
                 return move
             self.mode = Mode.WAITING
-            if self.waited > self.patience_ticks:  # a peer parks by the last points
+            # A peer parks by the last points; none may be left (given up on the way).
+            if self.visits and self.waited > self.patience_ticks:
                 self.tried.append(self.visits.pop(0)[:2].copy())
                 self.given_up[GiveUp.PEER_PARKED] += 1
                 self.waited = 0

@@ -21,6 +21,7 @@ from robot_agent.brain import (
     PARK_CLEAR_M,
     VISIT_TOLERANCE_M,
     AgentBrain,
+    GiveUp,
 )
 
 
@@ -432,3 +433,19 @@ def test_points_reached_before_are_driven_when_handed_out_again(world):
     brain.decide(EventKind.BLOCKED, 120, float(held[0]), float(held[1]), 4, 3)
     brain.visit(run[-2:])
     assert not any(np.allclose(p[:2], held[:2]) for p in brain.visits)
+
+
+def test_a_robot_that_waited_long_with_its_last_points_given_up_holds(world):
+    """A robot that has waited past its patience, whose last pending points are given
+    up while it looks for a route (none leads in: NO_WAY_IN), holds; it used to pop
+    the next point from the empty list and the agent died (willow_garage, 3 robots)."""
+    _, world = world
+    x, y = world.anchor_xy(0)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.visit(np.array([[x, y, NO_WAY_IN, NO_WAY_IN, 2.0, 4.0],
+                          [x, y, NO_WAY_IN, NO_WAY_IN, 2.0, 5.0]]))
+    brain.waited = brain.patience_ticks + 1
+    decision = brain.decide(EventKind.WAKE, 0, float(x), float(y), 1)
+    assert not len(decision.waypoints) and decision.wake_ticks > 0
+    assert not brain.visits and brain.given_up[GiveUp.NO_ROUTE] == 2
