@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
 
 from decomposition import DecompositionError, decompose
 from fleet.coordinator.coverage_book import distinct_cells
@@ -28,11 +27,10 @@ from fleet.core.completion import (
     choose_visit_points,
     completion_candidates,
 )
-from fleet.core.edge_pass import needed_pieces
+from fleet.core.edge_pass import needed_pieces, ways_in
 from fleet.core.fine_coverage import missed_pixels
 from fleet.core.fleet_world import BODY_GUARD_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
-from fleet.core.geometry import segment_is_clear
 from fleet.core.metrics import sweep_into
 
 # Floor completion after the sweep costs a stop and two turns per point: hand out only
@@ -305,16 +303,9 @@ def edge_points(world: FleetWorld, missed: np.ndarray,
         return np.zeros((0, COLUMNS)), []
     # Origins and the moves from them as the robots plan them: round the lost bodies.
     blocked, reachable = lattice or lattice_round(world, bodies)
-    _, (ir, ic) = ndimage.distance_transform_edt(~reachable, return_indices=True)
-    h, w = reachable.shape
     rows, kept = [], []
-    for piece in pieces:
-        r = np.clip(piece[:, 0].astype(np.int64), 0, h - 1)
-        c = np.clip(piece[:, 1].astype(np.int64), 0, w - 1)
-        origin = np.column_stack([ir[r, c], ic[r, c]])
-        ok = np.array([segment_is_clear(blocked, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
-                                        world.edge_radius_px)
-                       for o, p in zip(origin, piece, strict=True)])
+    for piece, (origin, ok) in zip(pieces, ways_in(pieces, blocked, reachable,
+                                                   world.edge_radius_px), strict=True):
         # Vertices without a way in are driven through from a neighbour that has one
         # (their origin is NO_WAY_IN): a ring that runs into a recess of the wall
         # narrower than the planning lattice reaches, and out again, sweeps floor no

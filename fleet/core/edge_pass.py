@@ -221,6 +221,26 @@ def extend_lane_ends(path: np.ndarray, blocked_padded: np.ndarray, radius_px: fl
     return np.array(out)
 
 
+def ways_in(pieces: list[np.ndarray], blocked_padded: np.ndarray, reachable: np.ndarray,
+            radius_px: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per run or piece [lattice px], per vertex: its origin (the nearest reachable
+    lattice pixel, (n, 2)) and whether a straight move from there to it keeps the disk
+    of ``radius_px`` clear (a robot can set out for it; the others it reaches only by
+    driving on along the run)."""
+    _, (ir, ic) = ndimage.distance_transform_edt(~reachable, return_indices=True)
+    h, w = reachable.shape
+    out = []
+    for piece in pieces:
+        r = np.clip(piece[:, 0].astype(np.int64), 0, h - 1)
+        c = np.clip(piece[:, 1].astype(np.int64), 0, w - 1)
+        origin = np.column_stack([ir[r, c], ic[r, c]])
+        ok = np.array([segment_is_clear(blocked_padded, o[0] + 0.5, o[1] + 0.5, p[0], p[1],
+                                        radius_px)
+                       for o, p in zip(origin, piece, strict=True)], dtype=bool)
+        out.append((origin, ok))
+    return out
+
+
 def edge_swept(floor: np.ndarray, runs: list[np.ndarray], scale: int,
                cover_radius_px: float) -> np.ndarray:
     """Map pixels (the shape of ``floor``) the runs [lattice px] sweep."""
