@@ -105,7 +105,10 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
     policy = CoordinatorPolicy(world, robots, starts, method, max_sim_s, edge_pass)
     brains = {r: AgentBrain(world, r, rank=i, rule=rule) for i, r in enumerate(robots)}
     for r, brain in brains.items():
+        # As an agent fetches them at start: its region, and the coverage map (with the
+        # cells left to the edge pass).
         brain.assign(policy.book.cells_of(r), policy.book.revision)
+        brain.merge_coverage(np.flatnonzero(policy.book.covered))
     stepper = FleetStepper(sim, starts, seed)
     trajectories: dict[str, list] = {r: [] for r in robots}
     agents = BrainsInProcess(brains, policy)
