@@ -10,7 +10,6 @@ from checkers import continuous_coverage
 from conftest import BUNDLED_MAP, SMALL_MAP
 
 from fleet.core.fine_coverage import (
-    cell_shares_swept,
     fine_coverage,
     fine_floor,
     fine_scale,
@@ -136,23 +135,3 @@ def test_the_fine_grid_agrees_with_exact_geometry_on_a_plan():
     assert abs(fc.coverage_pct - pct) <= 0.3, (fc.coverage_pct, pct)
     # Map pixel centres flatter the figure; the fine grid does not.
     assert fc.coverage_pct < result.metrics["coverage_pct"]
-
-
-def test_the_share_of_each_cell_a_path_sweeps(tmp_map):
-    """A pass along a row of cell anchors with a cover radius of half a cell sweeps the
-    cells of that row whole (but where the pass ends half-way into the last one) and
-    nothing of the rows two cells away; a cell without floor has share 0."""
-    occ = room(tmp_map, 48, 48)  # 2.4 m x 2.4 m
-    world = build_world(occ, RobotSpec(0.15), "center")
-    grid, fl = world.grid, world.floor
-    row = int(np.median(grid.blocks[:, 0]))
-    cells = np.flatnonzero(grid.blocks[:, 0] == row)
-    cells = cells[np.argsort(grid.blocks[cells, 1])]
-    xy = world.anchors_xy[cells]
-    shares = cell_shares_swept(world.fine, occ, grid, fl.scale, [xy], grid.cell_px / fl.scale
-                               * occ.resolution_m / 2)
-    assert shares.shape == (grid.n_cells,)
-    assert (shares[cells[1:-1]] > 0.99).all()
-    assert 0.4 < shares[cells[0]] < 0.99 and 0.4 < shares[cells[-1]] < 0.99
-    far = np.abs(grid.blocks[:, 0] - row) >= 2
-    assert far.any() and (shares[far] == 0).all()

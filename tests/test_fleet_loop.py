@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import BUNDLED_MAP, SMALL_MAP
-from scipy import ndimage
 
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import REACH_M, share_points
@@ -331,9 +330,8 @@ def test_what_a_lost_robot_swept_counts_but_its_stale_intent_does_not(small_worl
     policy, starts, rows, _ = policy_with_robot_2_lost(world)
     x, y = starts["robot_2"][:2]
     here = world.cell_of(x, y)
-    gaps = np.hypot(*(world.anchors_xy - [x, y]).T)
-    far = int(np.argmax(np.where(policy.book.covered, -1.0, gaps)))  # an uncovered cell
-    assert not policy.book.covered[here] and gaps[far] > 2.0
+    far = int(np.argmax(np.hypot(*(world.anchors_xy - [x, y]).T)))
+    assert not policy.book.covered[here]
     policy.on_intent(IntentMsg(robot="robot_2", seq=5, tick=25, cell=here, mode="moving",
                                x=x, y=y, covered=[here]))
     policy.on_intent(IntentMsg(robot="robot_2", seq=6, tick=26, cell=here, mode="idle",
@@ -474,24 +472,3 @@ def test_idle_intents_end_the_run_only_once_they_know_of_the_points(small_world)
         ack = policy.on_batch(TrajectoryMsg(tick=60 + 20 * seen, rows=rows))
         assert (ack.points, ack.end) == (points, end), (seen, ack.points, ack.end)
 
-
-def test_the_cells_the_edge_pass_sweeps_are_left_to_it(small_world):
-    """With the edge pass, the cells whose 1 cm floor its runs sweep 98 % of or more
-    count covered from the start: they lie along the walls, no region holds them, and
-    the progress figure counts the other cells (0 % at the start); without the edge
-    pass every cell goes to a region."""
-    occ, world = small_world
-    edge = world.edge_cells
-    assert 0 < edge.sum() < world.n_cells // 2
-    wall_m = ndimage.distance_transform_edt(occ.free) * occ.resolution_m
-    r, c = occ.world_to_pixel(world.anchors_xy[:, 0], world.anchors_xy[:, 1])
-    assert wall_m[r.astype(int), c.astype(int)][edge].max() < 0.6  # along the walls
-    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 3))}
-    for edge_pass in (True, False):
-        policy = CoordinatorPolicy(world, sorted(starts), starts, edge_pass=edge_pass)
-        book = policy.book
-        assert book.coverage_pct == 0.0
-        if edge_pass:
-            assert (book.covered == edge).all() and ((book.owner >= 0) == ~edge).all()
-        else:
-            assert not book.covered.any() and (book.owner >= 0).all()

@@ -80,8 +80,6 @@ class CoordinatorPolicy:
         # Agents echo the count of hand-outs of completion points they applied
         # (IntentMsg.points_seen): only intents that know of the latest one count.
         self.points_handed = 0
-        if self.edge_pass:
-            self.book.leave_to_edge_pass(self.world.edge_cells)
         self.book.partition({r: self.world.cell_of(*self.starts[r][:2]) for r in self.robots})
 
     # -- what the coordinator hears ---------------------------------------------------

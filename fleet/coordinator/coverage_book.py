@@ -37,13 +37,6 @@ class CoverageBook:
         self.owner = np.full(self.world.n_cells, -1, dtype=np.int64)
         self.alive = set(self.robots)
         self.bodies: dict[str, np.ndarray] = {}  # cells each lost robot's body blocks
-        self.edge = np.zeros(self.world.n_cells, dtype=bool)  # left to the edge pass
-
-    def leave_to_edge_pass(self, cells: np.ndarray) -> None:
-        """Cells (a mask) the edge pass sweeps (``FleetWorld.edge_cells``) count covered
-        for the sweep: no region holds them; the completion's edge pass sweeps them."""
-        self.edge = np.asarray(cells, dtype=bool).copy()
-        self.covered |= self.edge
 
     # -- coverage -------------------------------------------------------------------
     def merge(self, cells: list[int] | np.ndarray) -> list[int]:
@@ -61,9 +54,7 @@ class CoverageBook:
 
     @property
     def coverage_pct(self) -> float:
-        """The cells the lanes have covered [%], of those not left to the edge pass."""
-        lanes = ~self.edge
-        return 100.0 * float(self.covered[lanes].sum()) / max(int(lanes.sum()), 1)
+        return 100.0 * float(self.covered.mean())
 
     def remaining(self, robot: str) -> int:
         """Uncovered cells assigned to ``robot``."""

@@ -32,7 +32,6 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from fleet.core.coverage_grid import CoverageGrid
 from fleet.core.maps import OccupancyMap
 from fleet.core.metrics import sweep_into
 
@@ -161,32 +160,6 @@ def missed_pixels(ff: FineFloor, occ: OccupancyMap, paths_xy: list[np.ndarray],
     sweep the centres next to it (turtlebot3_world: 0.15 of the 0.21 m^2 missed lay
     within 5 cm of a wall, much in strips 1 cm wide and up to 0.8 m long)."""
     return unswept_subpixels(ff, occ, paths_xy, cover_m) >= ff.scale
-
-
-def cell_shares_swept(ff: FineFloor, occ: OccupancyMap, grid: CoverageGrid, lattice_scale: int,
-                      paths_xy: list[np.ndarray], cover_m: float) -> np.ndarray:
-    """Per cell of ``grid`` (blocks in lattice px, ``lattice_scale`` per map px): the
-    share of its floor on the fine grid that disks of radius ``cover_m`` [m] along
-    ``paths_xy`` ((N, 2) [m] each) sweep; 0 for a cell without such floor."""
-    s = ff.scale
-    swept = np.zeros(ff.floor.shape, dtype=bool)
-    for xy in paths_xy:
-        if len(xy):
-            sweep_into(swept, ff.to_fine(occ, np.asarray(xy, dtype=float)),
-                       cover_m * s / occ.resolution_m)
-    rows, cols = np.nonzero(ff.floor)
-    # Sub-pixel centres as lattice pixels, then as blocks of the grid.
-    r = ((rows - 0.5) / s + ff.top) * lattice_scale
-    c = ((cols - 0.5) / s + ff.left) * lattice_scale
-    br = np.floor((r - grid.origin_px[0]) / grid.cell_px).astype(np.int64)
-    bc = np.floor((c - grid.origin_px[1]) / grid.cell_px).astype(np.int64)
-    inside = (br >= 0) & (br < grid.shape[0]) & (bc >= 0) & (bc < grid.shape[1])
-    cell = np.full(len(rows), -1, dtype=np.int64)
-    cell[inside] = grid.index[br[inside], bc[inside]]
-    ok = cell >= 0
-    total = np.bincount(cell[ok], minlength=grid.n_cells)
-    hit = np.bincount(cell[ok], weights=swept[rows[ok], cols[ok]], minlength=grid.n_cells)
-    return np.where(total > 0, hit / np.maximum(total, 1), 0.0)
 
 
 def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,

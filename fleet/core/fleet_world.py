@@ -16,7 +16,7 @@ import numpy as np
 from decomposition import spread_cells
 from fleet.core.coverage_grid import CoverageGrid
 from fleet.core.edge_pass import boundary_rings, clear_runs
-from fleet.core.fine_coverage import FineFloor, cell_shares_swept, fine_floor
+from fleet.core.fine_coverage import FineFloor, fine_floor
 from fleet.core.floor import Floor, coverage_grid, prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.geometry import shortcut_polyline
@@ -35,11 +35,6 @@ CLAIM_REACH_CELLS = 1.5
 # curves its small turns are driven as (checked themselves), within about a millimetre.
 FLEET_EDGE_MARGIN_M = 0.004
 EDGE_CLEARANCE_M = 0.002
-# A cell whose floor (1 cm grid) the edge pass sweeps this much of is left to it.  All
-# of it judged on map pixels (as ``fleet plan`` does) left slivers beyond the pass's
-# band that no lane swept (3 robots, 13 shared maps: -0.0 to -0.12 pp against 98 % on
-# the fine grid's -0.18 to +0.19); 99.5 % was slower on 5 of 6 maps.
-EDGE_CELL_SHARE = 0.98
 
 
 @dataclass
@@ -95,24 +90,6 @@ class FleetWorld:
                                fl.robot.radius_m - PLANNING_CLEARANCE_M, FLEET_EDGE_MARGIN_M)
         return [run for ring in rings
                 for run in clear_runs(ring, fl.blocked_padded, self.edge_radius_px)]
-
-    @cached_property
-    def edge_cells(self) -> np.ndarray:
-        """Per cell: True when the edge pass's runs sweep at least EDGE_CELL_SHARE of
-        its floor on the fine grid the coverage figure uses.  Lanes through such a cell
-        sweep the band along the wall that the edge pass sweeps again, so a fleet with
-        the edge pass leaves it to that pass (as ``fleet plan`` leaves the cells its
-        rings sweep): the bundled map's 3 robots drove 553 m of lanes and then 384 m
-        of edge pass and points, most of it along the same walls."""
-        fl = self.floor
-        if self.fine is None:
-            return np.zeros(self.n_cells, dtype=bool)
-        shares = cell_shares_swept(self.fine, fl.occ, self.grid, fl.scale,
-                                   [self.to_xy(run) for run in self.edge_runs],
-                                   fl.robot.width_m / 2)
-        out = shares >= EDGE_CELL_SHARE
-        out.setflags(write=False)
-        return out
 
     def cell_of(self, x: float, y: float) -> int:
         """The coverage cell whose block holds the point (x, y) [m], or -1."""

@@ -95,8 +95,7 @@ class PolicyInProcess:
 def start_brains(world: FleetWorld, policy: CoordinatorPolicy, rule: Rule = Rule.ZIGZAG
                  ) -> dict[str, AgentBrain]:
     """One brain per robot of ``policy``, ranked in its order, knowing what an agent
-    fetches at start: its region, and the coverage map (the cells left to the edge pass
-    are covered there)."""
+    fetches at start: its region, and the coverage map."""
     brains = {r: AgentBrain(world, r, rank=i, rule=rule) for i, r in enumerate(policy.robots)}
     for r, brain in brains.items():
         brain.assign(policy.book.cells_of(r), policy.book.revision)
