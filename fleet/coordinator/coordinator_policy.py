@@ -40,10 +40,7 @@ STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run i
 QUIET_MODES = ("idle", "waiting")
 POSE_REACH_M = 0.5  # an intent's pose lies this close to one of its robot's rows [m]
 RECENT_ROWS = 600  # rows an intent's pose is checked against (30 s at 50 ms)
-# Missed floor in patches this large gets a second round [m^2]: at 0.02 there was one on
-# 10 of 13 maps without a loss, for +0.00..+0.03 pp (makespans up to +11 %: patches no
-# robot reaches, which the first round gave up for the same reason).
-SECOND_ROUND_M2 = 0.05
+SECOND_ROUND_M2 = 0.02  # missed floor in patches this large gets a second round [m^2]
 
 
 @dataclass
