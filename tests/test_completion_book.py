@@ -274,30 +274,3 @@ def test_a_recess_the_lattice_misses_is_handed_out_along_its_ring(recess_world):
     for run in np.unique(points[:, 4]):
         ours = points[points[:, 4] == run]
         assert ours[0, 2] != NO_WAY_IN and ours[-1, 2] != NO_WAY_IN
-
-
-def test_a_second_round_hands_out_only_the_floor_missed_in_large_patches(world):
-    """With ``min_patch_m2``, only the floor missed in patches of at least that much
-    floor gets points: lanes through every cell anchor and the edge pass, but for 0.6 m
-    round one anchor, leave a patch there and slivers along the walls; the second round
-    hands out the patch (its lone points all near it) and few of the edge pieces."""
-    anchors = world.anchors_xy
-    hole = anchors[len(anchors) // 2]
-    away = lambda xy: np.hypot(*(xy - hole).T) > 0.6  # noqa: E731
-    rows: dict[str, list] = {"robot_1": [(0.0, *anchors[0], 0.0)]}
-    blocks = world.grid.blocks
-    for r in np.unique(blocks[:, 0]):  # a lane per row of cells, cut at gaps and the hole
-        cells = np.flatnonzero((blocks[:, 0] == r) & away(anchors))
-        cells = cells[np.argsort(blocks[cells, 1])]
-        for lane in np.split(cells, np.flatnonzero(np.diff(blocks[cells, 1]) > 1) + 1):
-            rows[f"lane_{r}_{lane[0]}"] = [(float(k), *anchors[c], 0.0)
-                                          for k, c in enumerate(lane)]
-    for i, run in enumerate(world.edge_runs):  # each a path of its own
-        xy = world.to_xy(run)
-        rows[f"pass_{i}"] = [(float(k), x, y, 0.0) for k, (x, y) in enumerate(xy[away(xy)])]
-    first = completion_book(world, rows, ["robot_1"]).points
-    second = completion_book(world, rows, ["robot_1"], min_patch_m2=0.05).points
-    far = lambda points: np.hypot(*(points[:, :2] - hole).T) > 1.2  # noqa: E731
-    lone = lambda points: points[points[:, 4] < 0]  # noqa: E731
-    assert len(second) < len(first) / 2 and len(lone(second)) and not far(lone(second)).any()
-    assert not len(completion_book(world, rows, ["robot_1"], min_patch_m2=100.0).points)

@@ -15,13 +15,7 @@ from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
-from fleet.run.fleet_loop import (
-    BrainsInProcess,
-    FleetResult,
-    PolicyInProcess,
-    run_fleet,
-    start_brains,
-)
+from fleet.run.fleet_loop import BrainsInProcess, FleetResult, PolicyInProcess, run_fleet
 from fleet.sim.lockstep import FleetStepper, run_lockstep
 from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
 from robot_agent.answer import apply_ack, apply_intent
@@ -114,7 +108,9 @@ def run_in_process(occ, world, k: int, make_agents) -> tuple[str, Simulator, Coo
     robots = sorted(starts)
     sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig())
     policy = CoordinatorPolicy(world, robots, starts, max_sim_s=5000)
-    brains = start_brains(world, policy)
+    brains = {r: AgentBrain(world, r, rank=i) for i, r in enumerate(robots)}
+    for r, brain in brains.items():
+        brain.assign(policy.book.cells_of(r), policy.book.revision)
     end = run_lockstep(FleetStepper(sim, starts), make_agents(brains, policy, sim),
                        PolicyInProcess(policy, brains), lockstep=True, stopped=lambda: False)
     return end, sim, policy
@@ -461,14 +457,11 @@ def test_idle_intents_end_the_run_only_once_they_know_of_the_points(small_world)
     policy.book.merge(list(range(world.n_cells)))
     ack = policy.on_batch(TrajectoryMsg(tick=40, rows=rows))
     assert ack.points == 1 and ack.visits and ack.end == ""
-    # The robots never moved, so all the floor is still missed once the points are done:
-    # the second round hands it out again, once; then the run is complete.
-    for seen, (points, end) in enumerate([(1, ""), (2, ""), (2, "complete")]):
+    for seen in (0, ack.points):
         for r in robots:
             policy.on_intent(IntentMsg(robot=r, seq=seen + 2, tick=10_000 + seen, cell=-1,
                                        mode="idle", x=starts[r][0], y=starts[r][1],
                                        visits=0, points_seen=seen))
         policy.visits.done[:] = True  # say every point was reached
-        ack = policy.on_batch(TrajectoryMsg(tick=60 + 20 * seen, rows=rows))
-        assert (ack.points, ack.end) == (points, end), (seen, ack.points, ack.end)
-
+        end = policy.on_batch(TrajectoryMsg(tick=60 + 20 * seen, rows=rows)).end
+        assert end == ("complete" if seen else ""), (seen, end)

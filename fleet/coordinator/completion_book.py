@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
 
 from decomposition import DecompositionError, decompose
 from fleet.coordinator.coverage_book import distinct_cells
@@ -29,7 +28,7 @@ from fleet.core.completion import (
     completion_candidates,
 )
 from fleet.core.edge_pass import needed_pieces, ways_in
-from fleet.core.fine_coverage import unswept_subpixels
+from fleet.core.fine_coverage import missed_pixels
 from fleet.core.fleet_world import BODY_GUARD_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
 from fleet.core.metrics import sweep_into
@@ -392,7 +391,7 @@ def _clear_of_bodies(world: FleetWorld, piece: np.ndarray,
 
 def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
                     bodies: tuple[tuple[float, float], ...] = (),
-                    edge_pass: bool = True, min_patch_m2: float = 0.0) -> CompletionBook:
+                    edge_pass: bool = True) -> CompletionBook:
     """The floor the robots' paths (``rows``: (t, x, y, theta) per robot) missed, as edge
     pass pieces (unless not ``edge_pass``) and lone visit points (see the module),
     shared among the ``alive`` robots where they stand (see ``share_points``); none
@@ -400,20 +399,12 @@ def completion_book(world: FleetWorld, rows: dict[str, list], alive: list[str],
     body is left to the points that can be driven: a piece is cut at the body and
     no candidate under it is chosen, so the floor it would have swept goes to others
     (turtlebot3_world, a robot lost at 10 s beside a wall: 0.37 m^2 round it missed
-    when the points chosen there were dropped afterwards).  ``min_patch_m2`` > 0: only
-    the missed floor in patches (8-connected map pixels) of at least that much floor
-    on the fine grid counts (a second round for what the first left in one piece)."""
+    when the points chosen there were dropped afterwards)."""
     fl = world.floor
     cover_px = coverage_radius_px(fl.robot.width_m, fl.occ.resolution_m)
     paths = [np.array(traj)[:, 1:3] for traj in rows.values() if len(traj) >= 2]
     if world.fine is not None:
-        unswept = unswept_subpixels(world.fine, fl.occ, paths, fl.robot.width_m / 2)
-        missed = unswept >= world.fine.scale
-        if min_patch_m2 > 0:
-            labels, n = ndimage.label(missed, structure=np.ones((3, 3), dtype=bool))
-            sub_m2 = (fl.occ.resolution_m / world.fine.scale) ** 2
-            area = ndimage.sum(unswept, labels, np.arange(1, n + 1)) * sub_m2
-            missed = np.isin(labels, np.flatnonzero(area >= min_patch_m2) + 1)
+        missed = missed_pixels(world.fine, fl.occ, paths, fl.robot.width_m / 2)
     else:
         missed = np.zeros(fl.occ.shape, dtype=bool)
     swept = ~missed

@@ -40,7 +40,6 @@ STALL_S = 300.0  # sim seconds without new coverage, everyone waiting: the run i
 QUIET_MODES = ("idle", "waiting")
 POSE_REACH_M = 0.5  # an intent's pose lies this close to one of its robot's rows [m]
 RECENT_ROWS = 600  # rows an intent's pose is checked against (30 s at 50 ms)
-SECOND_ROUND_M2 = 0.02  # missed floor in patches this large gets a second round [m^2]
 
 
 @dataclass
@@ -70,7 +69,6 @@ class CoordinatorPolicy:
         self.bodies: dict[str, tuple[float, float]] = {}  # where lost robots stand [m]
         self.t = 0.0
         self.completing_t: float | None = None
-        self.second_round = False  # see _second_round
         self.last_rebalance = -np.inf
         self.progress_mark: tuple[tuple[int, int, int], float] = ((0, 0, 0), 0.0)
         self.repartitions = 0
@@ -189,33 +187,10 @@ class CoordinatorPolicy:
             edge = int((self.visits.points[:, 4] >= 0).sum())
             self.log.append(f"t={self.t:.1f} cells covered; {len(self.visits.points)} "
                             f"completion points ({edge} on the edge pass)")
-        end = self._end(alive)  # (4)
-        if end == "complete" and not self.second_round:
-            end = self._second_round(alive, ack)
         ack.revision = self.book.revision
         ack.points = self.points_handed
-        ack.end = end
+        ack.end = self._end(alive)  # (4)
         return ack
-
-    def _second_round(self, alive: list[str], ack: AckMsg) -> str:
-        """Once, when the completion is done: the floor still missed in patches of
-        SECOND_ROUND_M2 or more is handed out again (as the first round: edge-pass
-        pieces, then lone points), "complete" if there is none.  The first round leaves
-        such patches when its points are given up (robots that park by them, a robot
-        held on a long leg along a wall): turtlebot3_world, a robot lost at 250 s in
-        the completion, the band along a 2 m wall, 0.43 m^2 (96.8 %)."""
-        self.second_round = True
-        book = completion_book(self.world, self.rows, alive, tuple(self.bodies.values()),
-                               self.edge_pass, min_patch_m2=SECOND_ROUND_M2)
-        if not len(book.points):
-            return "complete"
-        self.visits = book
-        ack.visits = self.visit_points()
-        self._points_sent()
-        self.log.append(f"t={self.t:.1f} a second round: {len(book.points)} completion "
-                        f"points for the floor missed in patches of {SECOND_ROUND_M2} m^2 "
-                        "or more")
-        return ""
 
     def _points_sent(self) -> None:
         self.points_handed += 1

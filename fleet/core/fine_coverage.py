@@ -132,10 +132,14 @@ def fine_floor(occ: OccupancyMap, radius_m: float, starts_xy: np.ndarray,
     return FineFloor(floor, s, top, left)
 
 
-def unswept_subpixels(ff: FineFloor, occ: OccupancyMap, paths_xy: list[np.ndarray],
-                      cover_m: float) -> np.ndarray:
-    """Per map pixel: how many of its floor sub-pixels the disks of radius ``cover_m``
-    [m] along ``paths_xy`` ((N, 2) [m] each) did not sweep."""
+def missed_pixels(ff: FineFloor, occ: OccupancyMap, paths_xy: list[np.ndarray],
+                  cover_m: float) -> np.ndarray:
+    """Map pixels holding at least a strip of floor the disks of radius ``cover_m``
+    [m] along ``paths_xy`` ((N, 2) [m] each) missed: ``scale`` unswept floor
+    sub-pixels or more, as many as a strip one sub-pixel wide along a side.  On pixel
+    centres a strip along a wall is never missed: lanes a few centimetres farther out
+    sweep the centres next to it (turtlebot3_world: 0.15 of the 0.21 m^2 missed lay
+    within 5 cm of a wall, much in strips 1 cm wide and up to 0.8 m long)."""
     s = ff.scale
     swept = np.zeros(ff.floor.shape, dtype=bool)
     for xy in paths_xy:
@@ -145,21 +149,10 @@ def unswept_subpixels(ff: FineFloor, occ: OccupancyMap, paths_xy: list[np.ndarra
     missed = ff.floor & ~swept
     inner = missed[1:-1, 1:-1]
     h, w = inner.shape[0] // s, inner.shape[1] // s
-    out = np.zeros(occ.shape, dtype=np.int64)
-    out[ff.top:ff.top + h, ff.left:ff.left + w] = \
-        inner[:h * s, :w * s].reshape(h, s, w, s).sum(axis=(1, 3))
+    counts = inner[:h * s, :w * s].reshape(h, s, w, s).sum(axis=(1, 3))
+    out = np.zeros(occ.shape, dtype=bool)
+    out[ff.top:ff.top + h, ff.left:ff.left + w] = counts >= s
     return out
-
-
-def missed_pixels(ff: FineFloor, occ: OccupancyMap, paths_xy: list[np.ndarray],
-                  cover_m: float) -> np.ndarray:
-    """Map pixels holding at least a strip of floor the disks of radius ``cover_m``
-    [m] along ``paths_xy`` ((N, 2) [m] each) missed: ``scale`` unswept floor
-    sub-pixels or more, as many as a strip one sub-pixel wide along a side.  On pixel
-    centres a strip along a wall is never missed: lanes a few centimetres farther out
-    sweep the centres next to it (turtlebot3_world: 0.15 of the 0.21 m^2 missed lay
-    within 5 cm of a wall, much in strips 1 cm wide and up to 0.8 m long)."""
-    return unswept_subpixels(ff, occ, paths_xy, cover_m) >= ff.scale
 
 
 def fine_coverage(occ: OccupancyMap, radius_m: float, width_m: float,

@@ -92,17 +92,6 @@ class PolicyInProcess:
         return ack
 
 
-def start_brains(world: FleetWorld, policy: CoordinatorPolicy, rule: Rule = Rule.ZIGZAG
-                 ) -> dict[str, AgentBrain]:
-    """One brain per robot of ``policy``, ranked in its order, knowing what an agent
-    fetches at start: its region, and the coverage map."""
-    brains = {r: AgentBrain(world, r, rank=i, rule=rule) for i, r in enumerate(policy.robots)}
-    for r, brain in brains.items():
-        brain.assign(policy.book.cells_of(r), policy.book.revision)
-        brain.merge_coverage(np.flatnonzero(policy.book.covered))
-    return brains
-
-
 def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, float, float]],
               seed: int = 0, max_sim_s: float = 36_000.0, rule: Rule = Rule.ZIGZAG,
               method: Method = Method.GEODESIC, edge_pass: bool = True) -> FleetResult:
@@ -114,7 +103,9 @@ def run_fleet(world: FleetWorld, sim: Simulator, starts: dict[str, tuple[float, 
     t0 = time.perf_counter()
     robots = sorted(starts)
     policy = CoordinatorPolicy(world, robots, starts, method, max_sim_s, edge_pass)
-    brains = start_brains(world, policy, rule)
+    brains = {r: AgentBrain(world, r, rank=i, rule=rule) for i, r in enumerate(robots)}
+    for r, brain in brains.items():
+        brain.assign(policy.book.cells_of(r), policy.book.revision)
     stepper = FleetStepper(sim, starts, seed)
     trajectories: dict[str, list] = {r: [] for r in robots}
     agents = BrainsInProcess(brains, policy)
