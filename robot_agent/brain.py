@@ -367,10 +367,14 @@ class AgentBrain:
         edge-pass point again while the long leg into or out of it is undriven (this
         robot crossed it from elsewhere); left out as tried, the leg was never driven
         (turtlebot3_world: a 1.9 m leg along the top wall, 0.045 m^2 missed)."""
-        if self.chain and self.tried:
-            reached = np.array([p[:2] for p in self.chain])
-            self.tried = [t for t in self.tried if np.hypot(*(reached - t).T).min() > 1e-9]
+        self._untry(self.chain)
         self.chain = []
+
+    def _untry(self, points: list[np.ndarray]) -> None:
+        """``points`` (visit rows) are no longer tried."""
+        if points and self.tried:
+            xy = np.array([p[:2] for p in points])
+            self.tried = [t for t in self.tried if np.hypot(*(xy - t).T).min() > 1e-9]
 
     def _give_back(self, x: float, y: float) -> None:
         """A route to visit points given up at (x, y) [m]: its points after the one
@@ -394,8 +398,7 @@ class AgentBrain:
         if not back:
             return
         self.visits = back + self.visits
-        returned = np.array([p[:2] for p in back])
-        self.tried = [t for t in self.tried if np.hypot(*(returned - t).T).min() > 1e-9]
+        self._untry(back)
 
     def _route_to(self, here: np.ndarray, goal: np.ndarray,
                   lattice: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
