@@ -61,6 +61,7 @@ Row = tuple[Finite, Finite, Finite, Finite]  # t [s], x [m], y [m], theta [rad]
 VisitPoint = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
 # Sizes far above any real run's, so that a huge array is refused before it is used.
 MAX_CELLS, MAX_POINTS, MAX_ROBOTS = 4_000_000, 200_000, 256
+MAX_CONTACTS = 1000  # contacts a run record lists one by one (it counts them all)
 Cells = Annotated[list[Cell], msgspec.Meta(max_length=MAX_CELLS)]
 Points = Annotated[list[XY], msgspec.Meta(max_length=MAX_POINTS)]
 Text = Annotated[str, msgspec.Meta(max_length=200)]
@@ -186,11 +187,22 @@ class IntentMsg(Message, tag="intent"):
     covered: Cells = []
 
 
+class Contact(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A body touched something: at ``t`` [s], robot ``robot`` with ``with_what`` (a
+    wall, a robot id, or ``obstacle <n>``: a moving obstacle such as a person)."""
+
+    t: Finite
+    robot: RobotId
+    with_what: Annotated[str, msgspec.Meta(min_length=1, max_length=80)]
+
+
 class TrajectoryMsg(Message, tag="trajectory"):
     """Rows (t, x, y, theta) of every robot since the last batch, up to and including
     tick ``tick``; ``seen`` the answers the simulator has had per robot, ``lost`` the
     robots it no longer asks (agent gone, or body dead), ``rejoined`` lost robots whose
-    agents are back; ``final`` ends the rows."""
+    agents are back; ``final`` ends the rows.  The final batch of a simulator also says
+    every contact of the run (``contacts_total``; the first MAX_CONTACTS of them in
+    ``contacts``); None where nobody knows them (real robots)."""
 
     tick: Count = 0
     rows: Annotated[dict[RobotId, Annotated[list[Row], msgspec.Meta(max_length=MAX_POINTS)]],
@@ -199,6 +211,8 @@ class TrajectoryMsg(Message, tag="trajectory"):
     seen: Annotated[dict[RobotId, Count], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     lost: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
     rejoined: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
+    contacts: Annotated[list[Contact], msgspec.Meta(max_length=MAX_CONTACTS)] | None = None
+    contacts_total: Count = 0
 
 
 class AckMsg(Message, tag="ack"):

@@ -115,6 +115,18 @@ def truth_line(metrics: dict) -> str:
             f"{metrics['rotation_rad_per_m2']:.2f} rad/m²")
 
 
+def contact_line(contacts: dict | None) -> str:
+    """What the bodies touched, as the simulator saw it (a run record's ``contacts``)."""
+    if contacts is None:
+        return "contacts: not known (no simulator)"
+    if not contacts["total"]:
+        return "contacts: none (walls, robots, moving obstacles)"
+    listed = contacts["listed"]
+    return (f"contacts: {contacts['total']} ({listed['wall']} with walls, "
+            f"{listed['robot']} between robots, {listed['obstacle']} with moving obstacles "
+            f"among the first {len(contacts['first'])}; run.json lists them)")
+
+
 @app.command("bench-plan")
 def bench_plan(
     directory: Annotated[Path, typer.Argument(help="Folder searched for map YAML files.")],
@@ -271,8 +283,9 @@ def coordinator(
     guarded(lambda: run_dir.mkdir(parents=True, exist_ok=True))
     stop = _stop_on_signals()
 
-    def record(world, trajectories, book, completed, t):
-        write_fleet_record(run_dir, scenario, world, trajectories, book, completed, t)
+    def record(world, trajectories, book, completed, t, contacts):
+        write_fleet_record(run_dir, scenario, world, trajectories, book, completed, t,
+                           contacts)
 
     raise typer.Exit(guarded(lambda: run_coordinator(scenario, [listen], stop, record,
                                                      run_dir, resume is not None, identity)))
@@ -618,7 +631,8 @@ def up(
     if record.exists():
         import json
 
-        metrics = json.loads(record.read_text())["metrics"]
+        saved = json.loads(record.read_text())
+        metrics = saved["metrics"]
         table = Table(title=escape(f"fleet of {robots}: {map_path.name}"))
         table.add_column("robot")
         for col in ("coverage %", "path m", "turns", "overlap %", "makespan s"):
@@ -630,6 +644,7 @@ def up(
                           f"{m.get('overlap_pct', 0):.1f}", f"{m.get('makespan_s', 0):.1f}")
         out.print(table)
         out.print(truth_line(metrics), soft_wrap=True)
+        out.print(contact_line(saved.get("contacts")), soft_wrap=True)
     out.print(escape(f"run record: {out_dir}"))
     if viewer_proc is not None:
         from fleet.view.viewer_app import stop_viewer

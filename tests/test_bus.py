@@ -10,6 +10,7 @@ from fleet.bus import (
     MESSAGE_TYPES,
     AckMsg,
     AssignmentMsg,
+    Contact,
     CoverageMapMsg,
     DoneMsg,
     EventMsg,
@@ -37,6 +38,9 @@ EXAMPLES = [
              append=False, wake_ticks=0, flow=[0], tolerance_m=0.003),
     TrajectoryMsg(tick=40, rows={"robot_1": [(0.0, 1.0, 2.0, 0.5)]}, final=False,
                   seen={"robot_1": 3}, lost=["robot_2"]),
+    TrajectoryMsg(tick=60, final=True, contacts=[Contact(t=2.5, robot="robot_1",
+                                                         with_what="obstacle 0")],
+                  contacts_total=1),
     AckMsg(tick=40, revision=2, assignments={"robot_1": [7, 8]},
            visits={"robot_1": [(1.0, 2.0, 30.0, 40.0, 0.0, 3.0)]}, lost={"robot_2": (1.0, 2.5)},
            end=""),
@@ -54,6 +58,12 @@ EXAMPLES = [
 def test_round_trip(message):
     assert decode(message.encode()) == message
     assert decode(message.encode(), type(message)) == message
+
+
+def test_a_contact_names_what_was_touched():
+    with pytest.raises(MessageError, match="with_what"):
+        decode(b'{"schema": 2, "type": "trajectory", "tick": 1, "final": true, '
+               b'"contacts": [{"t": 1.0, "robot": "robot_1", "with_what": ""}]}')
 
 
 def test_every_message_type_has_an_example():

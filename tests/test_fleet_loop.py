@@ -7,17 +7,18 @@ import pytest
 from checkers import colliding_points, disk_union, reachable_floor, to_pixel
 from conftest import BUNDLED_MAP, SMALL_MAP
 
-from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
+from fleet.bus import MAX_CONTACTS, AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.completion_book import REACH_M, share_points
 from fleet.coordinator.coordinator_policy import STALL_S, CoordinatorPolicy
 from fleet.coordinator.coverage_book import CoverageBook
+from fleet.coordinator.fleet_record import contact_record
 from fleet.core.fine_coverage import fine_coverage
 from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.run.fleet_loop import BrainsInProcess, FleetResult, PolicyInProcess, run_fleet
 from fleet.sim.lockstep import FleetStepper, run_lockstep
-from fleet.sim.simulator import Fault, SimConfig, SimRobot, Simulator
+from fleet.sim.simulator import Fault, MovingObstacle, SimConfig, SimRobot, Simulator
 from robot_agent.answer import apply_ack, apply_intent
 from robot_agent.brain import AgentBrain
 
@@ -465,3 +466,31 @@ def test_idle_intents_end_the_run_only_once_they_know_of_the_points(small_world)
         policy.visits.done[:] = True  # say every point was reached
         end = policy.on_batch(TrajectoryMsg(tick=60 + 20 * seen, rows=rows)).end
         assert end == ("complete" if seen else ""), (seen, end)
+
+
+def test_the_final_batch_and_the_record_say_every_contact(small_world):
+    """Two robots driven straight on until they touch something: one a standing person
+    put in its way, the other a wall.  Only the simulator's final batch carries the
+    contacts, all counted, listed by what was touched."""
+    occ, _ = small_world
+    # Between the pillars: robot_1 faces a person up the gap, robot_2 the bottom wall.
+    starts = {"robot_1": (-0.55, 0.55, np.pi / 2), "robot_2": (0.55, -0.55, -np.pi / 2)}
+    person = MovingObstacle(0.2, ((-0.55, 1.2),))
+    sim = Simulator(occ, {r: SimRobot() for r in starts}, SimConfig(obstacles=(person,)))
+    stepper = FleetStepper(sim, starts)
+    assert stepper.take_batch().contacts is None  # not final: nothing said
+    for _ in range(700):  # pushing on: a contact every tick, more than a batch lists
+        sim.step({r: (0.3, 0.0) for r in starts})
+    kinds = {(c.robot, c.with_what) for c in sim.collisions}
+    assert ("robot_1", "obstacle 0") in kinds and ("robot_2", "wall") in kinds
+    assert len(sim.collisions) > MAX_CONTACTS
+    final = stepper.take_batch(final=True)
+    assert final.contacts_total == len(sim.collisions) and len(final.contacts) == MAX_CONTACTS
+    assert [(c.t, c.robot, c.with_what) for c in final.contacts] == [
+        (c.t, c.robot, c.with_what) for c in sim.collisions[:MAX_CONTACTS]]
+    record = contact_record(final)
+    assert record["total"] == len(sim.collisions)
+    assert record["listed"]["obstacle"] >= 1 and record["listed"]["wall"] >= 1
+    assert sum(record["listed"].values()) == len(record["first"]) == MAX_CONTACTS
+    assert contact_record(None) is None
+    assert contact_record(TrajectoryMsg(tick=1, final=True)) is None  # real robots: unknown

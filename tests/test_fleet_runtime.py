@@ -109,6 +109,10 @@ def check_record(out: Path) -> dict:
             gaps = [np.hypot(by_time[i][t][0] - by_time[j][t][0],
                              by_time[i][t][1] - by_time[j][t][1]) for t in common]
             assert min(gaps) >= 0.30 - 1e-4  # centres never closer than two radii
+    # The simulator stops a body at contact, so the trajectories never overlap a wall or
+    # each other: its contact count says whether anything was touched at all.
+    contacts = record["contacts"]
+    assert contacts is not None and contacts["total"] == 0, contacts
     return {"record": record, "coverage": coverage, "fine_coverage": fine}
 
 
@@ -332,6 +336,33 @@ GARBAGE = [b"", b"\x00\xff", b"[1,2,3]", b'{"schema": 2, "type": "route", "robot
            b'{"schema": 9}', json.dumps({"schema": 2, "type": "done", "reason": 3}).encode(),
            json.dumps({"schema": 2, "type": "route", "robot": "robot_1", "seq": 1,
                        "route_id": 1, "waypoints": [[1e12, 0.0]]}).encode()]
+
+
+PEOPLE = Path(__file__).resolve().parents[1] / "configs" / "people_crossing.yaml"
+
+
+def test_people_crossing_the_bundled_map(tmp_path):
+    """Two people walk loops across the bundled map (``configs/people_crossing.yaml``)
+    while `fleet up` sweeps it with 3 robots through the bus: the run completes, covers
+    98 % or more of the floor on the 1 cm grid, and no body touches a person, a wall or
+    another robot (the simulator's contacts in the record; the trajectories checked
+    against the walls and each other as well)."""
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "fleet.cli", "up", "--config", str(PEOPLE), "--out", str(out),
+         "--no-recording"], capture_output=True, text=True, timeout=600,
+        start_new_session=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = check_record(out)
+    record = result["record"]
+    assert len(record["params"]["sim"]["obstacles"]) == 2
+    assert record["completed"] is True
+    assert result["fine_coverage"] >= 98.0
+    assert record["contacts"] == {"total": 0, "listed": {"wall": 0, "robot": 0, "obstacle": 0},
+                                  "first": []}
+    assert record["metrics"]["contacts"] == 0
+    assert "contacts: none" in proc.stdout
+    assert no_process_left(str(out / "scenario.json"))
 
 
 def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None,

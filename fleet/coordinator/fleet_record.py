@@ -7,6 +7,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
+from fleet import bus
 from fleet.coordinator.coverage_book import CoverageBook
 from fleet.core.fine_coverage import floor_figures
 from fleet.core.fleet_scenario import FleetScenario
@@ -66,12 +67,30 @@ def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],
     }
 
 
+def contact_record(final: bus.TrajectoryMsg | None) -> dict | None:
+    """The run's contacts for its record, from the simulator's final batch: the total,
+    by what was touched (wall, robot, obstacle), and the first ones one by one; None
+    when no simulator said (real robots, or its last batch never came)."""
+    if final is None or final.contacts is None:
+        return None
+    kinds = {"wall": 0, "robot": 0, "obstacle": 0}
+    for c in final.contacts:
+        kinds["wall" if c.with_what == "wall" else
+              "obstacle" if c.with_what.startswith("obstacle") else "robot"] += 1
+    return {"total": final.contacts_total, "listed": kinds,
+            "first": [msgspec.to_builtins(c) for c in final.contacts]}
+
+
 def write_fleet_record(out: Path, scenario: FleetScenario, world: FleetWorld,
                        trajectories: dict[str, np.ndarray], book: CoverageBook,
-                       completed: bool, makespan_s: float) -> dict:
-    """run.json, trajectories.csv and coverage.png of a fleet run; returns the metrics."""
+                       completed: bool, makespan_s: float, contacts: dict | None = None
+                       ) -> dict:
+    """run.json, trajectories.csv and coverage.png of a fleet run; returns the metrics.
+    ``contacts``: what the simulator says the bodies touched
+    (``fleet.coordinator.process.contact_record``), None when unknown."""
     out.mkdir(parents=True, exist_ok=True)
     metrics = fleet_metrics(world, trajectories, book, makespan_s)
+    metrics["contacts"] = None if contacts is None else contacts["total"]
     write_run_json(
         out / "run.json", map_path=scenario.map, robot_radius_m=scenario.robot_radius_m,
         coverage_width_m=world.floor.robot.width_m,
@@ -80,7 +99,7 @@ def write_fleet_record(out: Path, scenario: FleetScenario, world: FleetWorld,
                 "speed": scenario.speed, "seed": scenario.seed,
                 "sim": msgspec.to_builtins(scenario.sim),
                 "lost": sorted(set(scenario.robot_ids) - book.alive)},
-        metrics=metrics, completed=completed)
+        metrics=metrics, completed=completed, contacts=contacts)
     write_trajectories(out / "trajectories.csv",
                        {r: t for r, t in trajectories.items() if len(t)})
     occ = world.floor.occ

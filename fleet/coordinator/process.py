@@ -35,6 +35,7 @@ from fleet import bus
 from fleet.coordinator.access import fleet_access
 from fleet.coordinator.batch_barrier import BatchBarrier
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
+from fleet.coordinator.fleet_record import contact_record
 from fleet.coordinator.journal import JOURNAL_NAME, Journal, read_journal, replay
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
@@ -90,6 +91,7 @@ class CoordinatorProcess:
                          self.policy.book.coverage_pct)
             self.journal = Journal(path, fresh=not resume)
         self.final = threading.Event()  # the simulator's last rows came
+        self.contacts: bus.TrajectoryMsg | None = None  # that batch, with the contacts
         self.sim_gone = threading.Event()
         self.ros2 = scenario.ros2
         self.grid_frame = grid_frame(self.world)
@@ -170,6 +172,7 @@ class CoordinatorProcess:
     def on_trajectory(self, sample) -> None:
         msg = bus.decode_sample(sample, bus.TrajectoryMsg, log, self.ctx)
         if msg is not None and msg.final:
+            self.contacts = msg
             self.final.set()
         elif msg is not None:
             self._post(msg)
@@ -298,7 +301,8 @@ class CoordinatorProcess:
             with self.state:  # (6)
                 write_record(self.world, {r: np.array(v, dtype=float).reshape(-1, 4)
                                           for r, v in self.policy.rows.items()},
-                             self.policy.book, reason == "complete", self.policy.t)
+                             self.policy.book, reason == "complete", self.policy.t,
+                             contact_record(self.contacts))
             ready.undeclare()
             for s in subs:
                 s.undeclare()

@@ -58,7 +58,9 @@ def read_trajectories(path: Path) -> dict[str, np.ndarray]:
 
 
 def write_run_json(path: Path, *, map_path: str, robot_radius_m: float, coverage_width_m: float,
-                   robots: dict, params: dict, metrics: dict, completed: bool) -> None:
+                   robots: dict, params: dict, metrics: dict, completed: bool,
+                   **extra) -> None:
+    """run.json: the run's settings and figures (``extra``: more top-level entries)."""
     record = {
         "format": RUN_FORMAT,
         "map": map_path,
@@ -68,6 +70,7 @@ def write_run_json(path: Path, *, map_path: str, robot_radius_m: float, coverage
         "params": params,
         "metrics": metrics,
         "completed": completed,
+        **extra,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")
 

@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from fleet.bus import AckMsg, EventMsg, RouteMsg, TrajectoryMsg
+from fleet.bus import MAX_CONTACTS, AckMsg, Contact, EventMsg, RouteMsg, TrajectoryMsg
 from fleet.core.controller import ControllerParams
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import Simulator
@@ -107,9 +107,14 @@ class FleetStepper:
             self.rows[r].append((st.t, st.x, st.y, st.theta))
 
     def take_batch(self, final: bool = False) -> TrajectoryMsg:
+        """The rows since the last batch; the final one also says the run's contacts."""
         seen = dict(self.seen) if self.counts_answers else {}
+        hits = self.sim.collisions
+        contacts = [Contact(t=c.t, robot=c.robot, with_what=c.with_what)
+                    for c in hits[:MAX_CONTACTS]] if final else None
         msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=seen,
-                            lost=sorted(self.lost), rejoined=sorted(self.back))
+                            lost=sorted(self.lost), rejoined=sorted(self.back),
+                            contacts=contacts, contacts_total=len(hits) if final else 0)
         self.rows = {r: [] for r in self.robots}
         return msg
 
