@@ -86,7 +86,10 @@ def scenario_for(out: Path, k: int = 3, map_path: Path = SMALL_MAP,
                                  for i, p in enumerate(poses)})
 
 
-def check_record(out: Path) -> dict:
+def check_record(out: Path, simulated: bool = True) -> dict:
+    """The record's figures, checked: no trajectory point overlaps a wall, centres never
+    closer than two radii, and (``simulated``) the simulator counted no contact; real
+    robots' records know no contacts."""
     record = json.loads((out / "run.json").read_text())
     occ = load_map(record["map"])
     trajs = read_csv(out / "trajectories.csv")
@@ -112,7 +115,10 @@ def check_record(out: Path) -> dict:
     # The simulator stops a body at contact, so the trajectories never overlap a wall or
     # each other: its contact count says whether anything was touched at all.
     contacts = record["contacts"]
-    assert contacts is not None and contacts["total"] == 0, contacts
+    if simulated:
+        assert contacts is not None and contacts["total"] == 0, contacts
+    else:
+        assert contacts is None and record["metrics"]["contacts"] is None
     return {"record": record, "coverage": coverage, "fine_coverage": fine}
 
 

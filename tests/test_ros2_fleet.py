@@ -189,7 +189,7 @@ def test_real_robots_are_followed_from_their_odometry(tmp_path):
         stop_all(procs)
         os.killpg(robots.pid, signal.SIGTERM)
         assert robots.wait(timeout=30) == 0
-    result = check_record(out)
+    result = check_record(out, simulated=False)  # the robots' own simulator is not the fleet's
     record = result["record"]
     assert record["completed"] is True and result["coverage"] >= 95.0
     robots_log = (tmp_path / "robots.log").read_text()
