@@ -314,6 +314,37 @@ def test_controller_follows_random_chains_without_overshoot(seed):
     assert worst <= params.position_tolerance_m  # never strays off the chain: no overshoot
 
 
+def lateral_drift_mm(tolerance_m: float, offset_m: float, heading_rad: float) -> float:
+    """The farthest [mm] a robot strays off the segment (0, 0)-(0.25, 0) beyond its
+    first 10 cm, standing ``offset_m`` to its side at (0, 0) facing ``heading_rad``."""
+    params = ControllerParams()
+    follower = WaypointFollower(np.array([(0.0, 0.0), (0.25, 0.0), (0.5, 0.0)]), params,
+                                tolerance_m=tolerance_m)
+    follower.index = 1  # standing at the first waypoint, reached
+    follower.turning = False
+    x, y, theta, v, w = 0.0, offset_m, heading_rad, 0.0, 0.0
+    worst = 0.0
+    while follower.index <= 1:
+        v_cmd, w_cmd = follower.command(x, y, theta, v, w)
+        v, w = limited_velocity(v, w, v_cmd, w_cmd, params.limits, params.dt_s)
+        x, y, theta = integrate_pose(x, y, theta, v, w, params.dt_s)
+        if x > 0.1:
+            worst = max(worst, abs(y))
+    return 1e3 * worst
+
+
+def test_a_route_reached_closely_keeps_to_its_checked_segments():
+    """Routes along walls (reached within 3 mm) track the segment between waypoints:
+    heading within the turn tolerance (0.01 rad) no longer drifts half a millimetre off
+    it, and a robot that stopped 2 mm off a waypoint is back within 0.6 mm after 10 cm
+    (steering at the next waypoint kept 1.0-1.5 mm of that offset, as other routes do)."""
+    assert lateral_drift_mm(0.003, 0.0, 0.0099) < 0.05
+    assert lateral_drift_mm(0.0, 0.0, 0.0099) > 0.4
+    for heading in (0.0, 0.005, -0.0099):
+        assert lateral_drift_mm(0.003, 0.002, heading) < 0.6
+        assert lateral_drift_mm(0.0, 0.002, heading) > 0.9
+
+
 def test_controller_drives_a_simulated_robot_through_a_zigzag():
     occ = room()
     sim = Simulator(occ, {"r": SimRobot()})

@@ -53,6 +53,7 @@ TRACK_WINDOW = 40  # samples searched ahead for the robot's place on the curve
 # END_ARC_M: a closed ring's leg starts where it ends, and a robot at its start
 # took it as done at once (fleet edge pass round a pillar, turtlebot3_world).
 END_ARC_M = 0.05
+LINE_END_M = 0.01  # the last this of a tracked segment is steered at its end [m]
 
 
 @dataclass
@@ -281,8 +282,33 @@ class WaypointFollower:
                 return tracked
             error = self._heading_error(x, y, theta)
         speed = self._speed_limit(x, y, v)
-        turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, p.heading_gain * error))
+        omega_cmd = p.heading_gain * error
+        line = self._line(x, y, theta, speed)
+        if line is not None:
+            omega_cmd = line
+        turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, omega_cmd))
         return speed, turn
+
+    def _line(self, x: float, y: float, theta: float, v: float) -> float | None:
+        """On a route reached within a tight tolerance (``tolerance_m``: along walls),
+        the turn rate that keeps the robot on the segment from the last waypoint to the
+        one it approaches (lateral error e_y, heading error e_theta against the
+        segment's heading; the gains of the curve tracker), or None: elsewhere the
+        robot steers at the waypoint.  A robot that stopped a few millimetres off a
+        waypoint and steered at the next drove that far off the checked segment along
+        its whole length (an edge-pass leg 2 mm clear of a wall)."""
+        k = self.index
+        if self.tolerance_m <= 0 or k == 0 or k in self._starts:
+            return None
+        (ax, ay), (bx, by) = self._xy[k - 1], self._xy[k]
+        length = math.hypot(bx - ax, by - ay)
+        if length < 1e-6 or math.hypot(bx - x, by - y) < LINE_END_M:
+            return None  # the last centimetres: at the waypoint itself
+        heading = math.atan2(by - ay, bx - ax)
+        e_y = ((y - ay) * (bx - ax) - (x - ax) * (by - ay)) / length
+        e_th = wrap_angle(theta - heading)
+        k_th = 2 * v / TRACK_LENGTH_M + TRACK_HEADING_GAIN
+        return -k_th * e_th - v * e_y / TRACK_LENGTH_M ** 2
 
     def _passed(self, x: float, y: float, theta: float) -> bool:
         """The robot has driven past the waypoint it approaches, one it drives through in
