@@ -119,7 +119,10 @@ def test_a_robot_drives_marked_turns_as_one_curve(room, n, turn, step):
     curve = leg_curve(route[1:], np.ones(len(route) - 1, dtype=bool), DriveLimits())
     assert deviation(on[:, 1:3], curve.xy).max() <= 0.0015
     assert np.hypot(*(flowing[-1, 1:3] - route[-1])) <= 0.003
-    assert flowing[-1, 0] < 0.8 * stopping[-1, 0]
+    # Faster than stopping at every vertex: 0.27-0.81 of the time (0.5 rad turns 0.3 m
+    # apart gain least: 14.20 s against 17.65 s; this bound was 0.8, which that case met
+    # by 1e-14 s until the stops' legs were tracked and took one tick less).
+    assert flowing[-1, 0] < 0.85 * stopping[-1, 0]
     # The timing `fleet plan` uses agrees with the drive within 8 % (measured: 1-5 %).
     flow = np.zeros(len(route), dtype=bool)
     flow[2:-1] = True  # the base stops at its first waypoint

@@ -13,6 +13,12 @@ heading):
   period of travel is subtracted from s, so the one-step delay of the command does not
   carry the robot past the stop.
 * a waypoint counts as reached within the position tolerance.
+* on a route reached within a tight tolerance (``tolerance_m``: routes along walls,
+  checked a few millimetres clear) the straight drive tracks the segment from the last
+  waypoint instead of steering at the next one, with the curve tracker's feedback below
+  (omega = -k_theta e_theta - k_y v e_y against the segment), so that neither a stop a
+  few millimetres off a waypoint nor the heading tolerance carries the robot off the
+  checked segment.
 
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
@@ -54,6 +60,10 @@ TRACK_WINDOW = 40  # samples searched ahead for the robot's place on the curve
 # took it as done at once (fleet edge pass round a pillar, turtlebot3_world).
 END_ARC_M = 0.05
 LINE_END_M = 0.01  # the last this of a tracked segment is steered at its end [m]
+# Segments shorter than this are steered at their end: the drift is small over them, and
+# tracking a few centimetres of segment from a stop a few millimetres off it asked for
+# turns the robot stopped for (a curve's short legs driven point-and-go 20 % slower).
+LINE_MIN_M = 0.1
 
 
 @dataclass
@@ -302,7 +312,7 @@ class WaypointFollower:
             return None
         (ax, ay), (bx, by) = self._xy[k - 1], self._xy[k]
         length = math.hypot(bx - ax, by - ay)
-        if length < 1e-6 or math.hypot(bx - x, by - y) < LINE_END_M:
+        if length < LINE_MIN_M or math.hypot(bx - x, by - y) < LINE_END_M:
             return None  # the last centimetres: at the waypoint itself
         heading = math.atan2(by - ay, bx - ax)
         e_y = ((y - ay) * (bx - ax) - (x - ax) * (by - ay)) / length
