@@ -19,7 +19,8 @@ def apply_intent(brain: AgentBrain, msg: IntentMsg, rank: int) -> bool:
     if not brain.world.claims_near(msg.covered, (msg.x, msg.y)):
         return False
     brain.merge_coverage(msg.covered)
-    brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1, rank, msg.x, msg.y)
+    brain.peer(msg.robot, msg.cell, msg.next[0] if msg.next else -1, rank, msg.x, msg.y,
+               msg.mode)
     return True
 
 

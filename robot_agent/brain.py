@@ -113,6 +113,7 @@ class PeerView:
     rank: int
     x: float = math.nan
     y: float = math.nan
+    mode: str = ""
 
     def xy(self, world: FleetWorld) -> tuple[float, float]:
         """Where the peer stands [m]: as told, else its cell's anchor."""
@@ -189,11 +190,11 @@ class AgentBrain:
         self.known_covered[ids[(ids >= 0) & (ids < len(self.known_covered))]] = True
 
     def peer(self, robot: str, cell: int, heading_to: int, rank: int,
-             x: float = math.nan, y: float = math.nan) -> None:
+             x: float = math.nan, y: float = math.nan, mode: str = "") -> None:
         """What this robot knows of a peer: its cell, the cell it heads for, its rank
-        (lower goes first) and where it stands (x, y) [m]."""
+        (lower goes first), where it stands (x, y) [m] and what it does (``Mode``)."""
         if robot != self.robot:
-            self.peers[robot] = PeerView(cell, heading_to, rank, x, y)
+            self.peers[robot] = PeerView(cell, heading_to, rank, x, y, mode)
 
     def peer_back(self, robot: str) -> None:
         """A lost peer takes part again: its body is a robot again (its intents say
@@ -423,7 +424,12 @@ class AgentBrain:
         # From a visit point, go back the way the point was reached (its origin); from
         # a cell, by its anchor, whose own pixel is reachable in a checked straight move.
         lead = np.zeros((0, 2))
-        if self.resume is not None:
+        # Only where it stood: a robot that parked after its last point (a cell move it
+        # arrived at early, which kept the point's origin) drove from the parking cell
+        # straight back to that origin, unchecked, into a pillar (turtlebot3_world, an
+        # agent killed at 10 s).
+        if self.resume is not None and math.hypot(
+                here[0] - self.resume_at[0], here[1] - self.resume_at[1]) <= LEFT_VISIT_M:
             start = self.resume
         else:
             start = self._way_out(a, lattice)
@@ -538,18 +544,28 @@ class AgentBrain:
         return escape_path(self.world.grid, self.world.grid.graph_csr(), self.state, blocked)
 
     def _parking_route(self) -> list[int]:
-        """An idle robot standing within PARK_CLEAR_M of an uncovered cell's anchor moves
-        to the nearest cell that is not.  Its cell and 8 neighbours alone left a robot
-        parked diagonally to the last cell, which its owner never reached (aws_bookstore,
-        3 robots: stalled with one cell left), and one parked 0.52 m from a cell its
-        peer's base would not drive to past it (the bundled map, a robot lost at 2 s:
-        stalled with 5 cells left, the peer blocked by the idle robot for 300 s)."""
+        """An idle robot standing within PARK_CLEAR_M of an uncovered cell's anchor, or
+        of a peer in the completion, moves to the nearest cell that is not.  Its cell
+        and 8 neighbours alone left a robot parked diagonally to the last cell, which its
+        owner never reached (aws_bookstore, 3 robots: stalled with one cell left), and
+        one parked 0.52 m from a cell its peer's base would not drive to past it (the
+        bundled map, a robot lost at 2 s: stalled with 5 cells left, the peer blocked by
+        the idle robot for 300 s)."""
         grid = self.world.grid
         uncovered = np.flatnonzero(~self.known_covered)
-        if not uncovered.size:
+        # Completing peers too: an idle robot had parked on a run of a peer's
+        # completion points, and the peer's base held it there for good
+        # (turtlebot3_world, a robot's agent killed at 62.5 s: stalled with 13 points
+        # left).  Not moving or waiting peers: idle robots then stepped aside for each
+        # other's parking moves and for every passing peer, and one run took 3,770 s
+        # instead of 663 (an agent killed at 150 s).
+        busy = [p.xy(self.world) for p in self.peers.values()
+                if p.mode == Mode.COMPLETING]
+        if not uncovered.size and not busy:
             return []
         clear_px = PARK_CLEAR_M / self.world.floor.lattice.resolution_m
-        todo = grid.anchors[uncovered]
+        todo = np.concatenate([grid.anchors[uncovered],
+                               self._to_px(np.array(busy, dtype=float).reshape(-1, 2))])
         if np.hypot(*(todo - grid.anchors[self.state.cell]).T).min() > clear_px:
             return []
         near, _ = cKDTree(todo).query(grid.anchors, distance_upper_bound=clear_px)
@@ -651,9 +667,9 @@ class AgentBrain:
                 self.mode = Mode.LOST
                 return self._hold(0, newly)
             newly += self._cover(self.state.cell)
-        if self.visits or self.chain:
-            # Completing: the cell it stands on now, which its intents tell the peers
-            # (their routes keep off it); the cell it last arrived at is far behind.
+        if self.visits or self.chain or self.mode == Mode.IDLE:
+            # Completing or idle: the cell it stands on now, which its intents tell the
+            # peers (their routes keep off it); the cell it last arrived at is far behind.
             here = self.world.cell_of(x, y)
             if here >= 0:
                 self.state.cell = here

@@ -10,8 +10,9 @@ from conftest import SMALL_MAP, shared_map
 from fleet.coordinator.completion_book import completion_book, edge_points
 from fleet.coordinator.coverage_book import CoverageBook
 from fleet.core.completion import NO_WAY_IN, REACH_M
-from fleet.core.fleet_world import BODY_GUARD_M, build_world
+from fleet.core.fleet_world import BODY_GUARD_M, PLANNING_CLEARANCE_M, build_world
 from fleet.core.footprint import RobotSpec
+from fleet.core.geometry import segment_is_clear
 from fleet.core.maps import load_map
 from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
@@ -22,6 +23,7 @@ from robot_agent.brain import (
     VISIT_TOLERANCE_M,
     AgentBrain,
     GiveUp,
+    Mode,
 )
 
 
@@ -401,6 +403,69 @@ def test_an_idle_robot_parks_clear_of_the_cells_left(world):
         goal = brain.route[-1] if brain.route else brain.target
         assert goal >= 0 and len(decision.waypoints)
         assert np.hypot(*(grid.anchors[goal] - grid.anchors[target])) * res > PARK_CLEAR_M
+
+
+def test_an_idle_robot_parks_clear_of_a_busy_peer(world):
+    """An idle robot with nothing left to cover moves clear of a peer in the completion
+    within PARK_CLEAR_M of it, and stays beside an idle or a moving one: an idle
+    robot parked on a run of a peer's completion points, whose base then held the peer
+    there until the run stalled (turtlebot3_world, an agent killed at 62.5 s)."""
+    _, world = world
+    grid = world.grid
+    res = world.floor.lattice.resolution_m
+    here = int(np.argmax((grid.neighbours >= 0).all(axis=1)))  # 8 neighbours
+    peer = int(grid.neighbours[here, 0])  # the east neighbour, 0.3 m off
+    px, py = world.anchor_xy(peer)
+    x0, y0 = world.anchor_xy(here)
+    for mode, moves in (("completing", True), ("idle", False), ("moving", False)):
+        brain = AgentBrain(world, "robot_2", rank=1)
+        brain.assign([], 1)
+        brain.merge_coverage(list(range(world.n_cells)))  # nothing left to cover
+        brain.peer("robot_1", peer, -1, 0, float(px), float(py), mode)
+        decision = brain.decide(EventKind.WAKE, 0, float(x0), float(y0))
+        if not moves:
+            assert len(decision.waypoints) == 0 and brain.mode == Mode.IDLE
+            continue
+        goal = brain.route[-1] if brain.route else brain.target
+        assert goal >= 0 and len(decision.waypoints)
+        assert np.hypot(*(grid.anchors[goal] - grid.anchors[peer])) * res > PARK_CLEAR_M
+
+
+def test_a_robot_that_moved_off_its_last_point_plans_its_way_from_where_it_stands(world):
+    """A route from a visit point goes back by the point's origin only while the robot
+    still stands there: one that parked after its last point (a cell move) and then got
+    a new point drove from the parking cell straight back to the old origin, a leg
+    nobody checked, into a pillar (turtlebot3_world, an agent killed at 10 s)."""
+    _, world = world
+    fl = world.floor
+    blocked_padded = fl.blocked_padded
+    true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+
+    def px(x, y):
+        return np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
+
+    origin = px(-1.275, -1.325)  # the old point's origin, below the pillar at (-1.1, -1.1)
+    ox, oy = world.to_xy((np.floor(origin) + 0.5)[None])[0]
+    point = (float(ox) - 0.03, float(oy))
+    parked = (-1.185, -0.591)  # above the pillar
+    assert fl.reachable[int(origin[0]), int(origin[1])]
+    assert not segment_is_clear(blocked_padded, *px(*parked), *origin, true_px)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign([], 1)
+    brain.merge_coverage(list(range(world.n_cells)))
+    brain.visit(np.array([[*point, int(origin[0]), int(origin[1]), -1.0, 0.0]]))
+    assert len(brain.decide(EventKind.WAKE, 0, float(ox), float(oy), 1).waypoints)
+    brain.decide(EventKind.DONE, 40, *point, 2, 1)  # reached: it stands at the point
+    assert brain.resume is not None
+    far = completion_book(world, {"robot_1": [(0.0, 0.4, -1.8, 0.0), (1.0, 0.5, -1.8, 0.0)]},
+                          ["robot_1"]).points
+    far = far[np.hypot(far[:, 0] - 0.4, far[:, 1] + 1.8) < 1.0][:1]
+    assert len(far)
+    brain.visit(far)
+    decision = brain.decide(EventKind.NEWS, 400, *parked, 3)
+    first = px(*decision.waypoints[0])
+    assert len(decision.waypoints)
+    assert segment_is_clear(blocked_padded, *px(*parked), *first, true_px)
 
 
 def test_points_reached_before_are_driven_when_handed_out_again(world):
