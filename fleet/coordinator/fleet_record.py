@@ -87,7 +87,7 @@ def write_fleet_record(out: Path, scenario: FleetScenario, world: FleetWorld,
                        ) -> dict:
     """run.json, trajectories.csv and coverage.png of a fleet run; returns the metrics.
     ``contacts``: what the simulator says the bodies touched
-    (``fleet.coordinator.process.contact_record``), None when unknown."""
+    (``contact_record``), None when unknown."""
     out.mkdir(parents=True, exist_ok=True)
     metrics = fleet_metrics(world, trajectories, book, makespan_s)
     metrics["contacts"] = None if contacts is None else contacts["total"]

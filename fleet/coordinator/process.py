@@ -91,7 +91,7 @@ class CoordinatorProcess:
                          self.policy.book.coverage_pct)
             self.journal = Journal(path, fresh=not resume)
         self.final = threading.Event()  # the simulator's last rows came
-        self.contacts: bus.TrajectoryMsg | None = None  # that batch, with the contacts
+        self.final_batch: bus.TrajectoryMsg | None = None  # it says the run's contacts
         self.sim_gone = threading.Event()
         self.ros2 = scenario.ros2
         self.grid_frame = grid_frame(self.world)
@@ -172,7 +172,7 @@ class CoordinatorProcess:
     def on_trajectory(self, sample) -> None:
         msg = bus.decode_sample(sample, bus.TrajectoryMsg, log, self.ctx)
         if msg is not None and msg.final:
-            self.contacts = msg
+            self.final_batch = msg
             self.final.set()
         elif msg is not None:
             self._post(msg)
@@ -302,7 +302,7 @@ class CoordinatorProcess:
                 write_record(self.world, {r: np.array(v, dtype=float).reshape(-1, 4)
                                           for r, v in self.policy.rows.items()},
                              self.policy.book, reason == "complete", self.policy.t,
-                             contact_record(self.contacts))
+                             contact_record(self.final_batch))
             ready.undeclare()
             for s in subs:
                 s.undeclare()
