@@ -1,9 +1,8 @@
 """Every shared map, both starts, every rule: all cells; from the centre with the default
 rule (all but the largest map): collision-free, >= 99 % floor.
 
-The slowest module of the suite (about a minute): each plan is checked against an
-independent recomputation from its trajectory rows, rounded as trajectories.csv
-rounds them.
+Each full plan is checked against an independent recomputation from its trajectory
+rows, rounded as trajectories.csv rounds them.
 """
 
 from __future__ import annotations
@@ -16,6 +15,7 @@ from conftest import shared_map, shared_map_names
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
+from fleet.offline.offline_plan import plan_offline
 from fleet.offline.plan_run import plan_on_floor
 from robot_agent.planner import RULES
 
@@ -37,12 +37,14 @@ def test_shared_map_is_covered(name):
             # Suite time: the corner start checks the cells; the largest map's full plan
             # (99.69 %) is measured by benchmarks/bench_plan_truth.py.
             full = rule == "zigzag" and start == "center" and name != "ipa_office_g_furnished"
-            result = plan_on_floor(fl, rule, completion=full, edge=full)
+            if not full:  # the cells only: no trajectory to time (three quarters of a plan)
+                plan = plan_offline(fl, rule, completion=False, edge=False)
+                assert plan.cell_plan.covered.all(), (name, start, rule)
+                continue
+            result = plan_on_floor(fl, rule)
             m = result.metrics
             assert result.plan.cell_plan.covered.all(), (name, start, rule)
             assert m["cell_coverage_pct"] == 100.0
-            if not full:
-                continue
             check = recompute(occ, as_written(result.trajectory), 0.15, 0.3)
             assert check["collisions"] == 0, (name, start)
             assert m["coverage_pct"] >= 99.0, (name, start, m["coverage_pct"])

@@ -95,8 +95,6 @@ def plan_offline(fl: Floor, rule: Rule = Rule.ZIGZAG, params: BinnParams | None 
     best_cost = np.inf
     grids: dict[tuple[float, float], tuple[CoverageGrid, int]] = {}
     min_gain_px = MIN_GAIN_CELLS * (fl.cell_px / fl.scale) ** 2
-    candidates, _ = completion_candidates(fl.reachable, fl.blocked_padded,
-                                          fl.clear_radius_px)
     runs: list[np.ndarray] = []
     if edge:
         for ring in boundary_rings(fl.occ, fl.reachable, fl.scale, fl.robot.radius_m):
@@ -129,6 +127,8 @@ def plan_offline(fl: Floor, rule: Rule = Rule.ZIGZAG, params: BinnParams | None 
         path = np.concatenate([path, tour[1:]])
         best.edge_m = float(np.hypot(*np.diff(tour, axis=0).T).sum()) * fl.lattice.resolution_m
     if completion:
+        candidates, _ = completion_candidates(fl.reachable, fl.blocked_padded,
+                                              fl.clear_radius_px)
         path, best.visits_added = complete_floor(path, fl.floor, candidates, fl.blocked_padded,
                                                  fl.clear_radius_px, fl.cover_radius_map_px,
                                                  min_gain_px, MIN_YIELD, fl.scale)
