@@ -428,6 +428,14 @@ def exit_with_parent(poll_s: float = 1.0) -> None:
 
 
 CONNECT_ATTEMPT_MS = 1000  # a client tries the router this long, then looks at its stop
+LEASE_MS = 3000  # a session that hears nothing from its peer this long closes it
+# The router closes a link whose queue stays full this long [us] (zenoh's default: 5 s).
+# A peer cut off mid-run stops reading; every message routed to it blocks the router's
+# routing of everything else, so the whole fleet waited (the sim's batches unacked, the
+# other agents unanswered) and the cut-off peer's lease lapse was never handled (measured
+# with a 4 KB send buffer: no progress 10 s after the cut).  Closing within a third of the
+# lease unblocks the others before their own links' waits and leases run out.
+ROUTER_BLOCK_CLOSE_US = 1_000_000
 
 
 def check_endpoint(endpoint: str) -> str:
@@ -484,7 +492,7 @@ def tls_endpoint(endpoint: str) -> str:
 
 
 def session_config(mode: str, listen: list[str] | None = None,
-                   connect: list[str] | None = None, lease_ms: int = 3000,
+                   connect: list[str] | None = None, lease_ms: int = LEASE_MS,
                    timestamping: bool = False, tls: Tls | None = None,
                    access: dict | None = None):
     """A zenoh config: multicast scouting off, a short lease; a client's open gives up
@@ -505,6 +513,9 @@ def session_config(mode: str, listen: list[str] | None = None,
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    if mode == "router":
+        conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                          str(ROUTER_BLOCK_CLOSE_US))
     if timestamping:
         conf.insert_json5("timestamping/enabled", "true")
     if tls is not None:
