@@ -8,7 +8,7 @@ from checkers import colliding_points, to_pixel
 from conftest import write_map
 
 from fleet.core.maps import load_map
-from fleet.core.robot_base import BaseParams, EventKind, RobotBase
+from fleet.core.robot_base import GO_ON_WAKE_TICKS, BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
 
 
@@ -113,6 +113,23 @@ def test_a_hold_wakes_the_agent_after_the_ticks_it_asked_for(room):
     assert events == [(10, "a", EventKind.WAKE)]
     base.follow(0, np.zeros((0, 2)), tick=0, wake_ticks=0)
     assert drive(sim, {"a": base}, 30)[0] == []  # 0: only news wakes it
+
+
+def test_told_to_go_on_without_a_route_the_base_asks_again(room):
+    """An agent that thinks its route is out answers news with "go on"; a base that
+    never got that route (lost with a router that died) asks again, GO_ON_WAKE_TICKS
+    later; one that is driving goes on and asks nothing."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    sim.reset(0, {"a": (1.0, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(0, np.zeros((0, 2)), tick=0, wake_ticks=0)
+    base.follow(0, np.zeros((0, 2)), tick=5, append=True)
+    events, _ = drive(sim, {"a": base}, 60)
+    assert events == [(5 + GO_ON_WAKE_TICKS, "a", EventKind.WAKE)]
+    base.follow(1, np.array([[3.0, 1.0]]), tick=0)
+    base.follow(1, np.zeros((0, 2)), tick=0, append=True)
+    events, _ = drive(sim, {"a": base}, 60)
+    assert events == [] and base.follower is not None  # still on its way
 
 
 def gap_when_blocked(room, people: tuple[MovingObstacle, ...], start_x: float,

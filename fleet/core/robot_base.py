@@ -15,7 +15,8 @@ safety, and reports what happened:
   ``stuck_ticks``; the route is dropped;
 * ``BUMPED``: the robot touched something while following a route; the route is dropped;
 * ``WAKE``: the base has no route and the hold the agent asked for (``wake_ticks``) is
-  over, or it has just started;
+  over, or it has just started, or it was told to go on with a route it no longer has
+  (``GO_ON_WAKE_TICKS`` later);
 * ``NEAR_END``: the robot is within the route's ``lookahead_m`` of its last waypoint
   (once per route or extension; only for routes that ask for it): the agent may
   extend the route before the robot brakes for its end, so that it drives on through;
@@ -45,6 +46,11 @@ JUMP_M = 0.1  # a reading that moved farther than this in a tick is another body
 CROSS_GAP_M = 0.03  # a body off to the side holds the robot if it would come this close [m]
 CROSS_AHEAD_S = 0.5  # ... within this and the robot's stopping time [s]
 CROSS_MOVING_MPS = 0.05  # ... and moves at least this fast [m/s]
+# A base told to go on with a route it no longer has asks again this many ticks later:
+# the route the agent meant was lost (with a router that died, a paced run), and an
+# answer of news with "go on" left a robot standing for good while its peers waited
+# for its cells (turtlebot3_world, 3 robots, coordinator killed at 40x: 11,800 s).
+GO_ON_WAKE_TICKS = 20
 
 
 class EventKind(StrEnum):
@@ -106,12 +112,16 @@ class RobotBase:
         how close its waypoints are to be reached (see the controller)."""
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         if append:
-            # Go on (with more waypoints, if any).  With no route left the base has
-            # reported why, or will: the agent hears of it then.
-            if self.follower is not None and not self.follower.done and len(points):
-                self.route_id = route_id
-                self.follower.extend(points, flow)
-                self.lookahead_m = lookahead_m
+            # Go on (with more waypoints, if any).
+            if self.follower is not None and not self.follower.done:
+                if len(points):
+                    self.route_id = route_id
+                    self.follower.extend(points, flow)
+                    self.lookahead_m = lookahead_m
+            elif self.wake_tick is None:
+                # No route to go on with: the base has reported why (the agent hears
+                # of it then), or the route never came; either way, ask again soon.
+                self.wake_tick = tick + GO_ON_WAKE_TICKS
             return
         self.route_id = route_id
         self.lookahead_m = lookahead_m
