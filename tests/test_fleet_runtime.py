@@ -210,7 +210,7 @@ def journal_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
 
-@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (20.0, 40)])
+@pytest.mark.parametrize(("speed", "kill_at"), [(None, 60), (40.0, 40)])
 def test_a_killed_coordinator_is_restarted_and_loses_nothing(tmp_path, speed, kill_at):
     """SIGKILL the coordinator (the router) of `fleet up` after ``kill_at`` batches: the
     supervisor restarts it from its journal, everyone reconnects, the run completes, and
@@ -396,9 +396,10 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     by every process, an intent forged in robot_1's name claiming the whole floor is
     refused, and the run ends as a clean run of the same scenario does.  The
     viewer feed joins mid-run (it catches up from the coordinator's history) and sees
-    the garbage too.  The clean run is the same command again: lockstep makes both the
-    same, byte for byte."""
-    clean_out, out = tmp_path / "clean", tmp_path / "run"
+    the garbage too.  The clean run is the in-process loop: lockstep makes both the
+    same, to the tick (this is also the bundled map's check that the bus and one process
+    give the same run)."""
+    out = tmp_path / "run"
     scenario = scenario_for(out, k=2, map_path=BUNDLED_MAP)  # long enough to join late
     f = scenario.fleet
     keys = [*(bus.robot_key(f, "robot_1", kind) for kind in ("route", "event", "state")),
@@ -457,13 +458,7 @@ def test_garbage_is_dropped_and_changes_nothing(tmp_path):
     record = check_record(out)["record"]
     assert record["completed"] is True
     check_recording(late, sorted(record["robots"]), record["metrics"]["coverage_pct"], 1e-9)
-
-    clean = msgspec.structs.replace(scenario, fleet=f + "c", out=str(clean_out))
-    run_to_end(clean, clean_out)
-    a = json.loads((clean_out / "run.json").read_text())["metrics"]
-    b = json.loads((out / "run.json").read_text())["metrics"]
-    assert a == b
-    assert (clean_out / "trajectories.csv").read_bytes() == (out / "trajectories.csv").read_bytes()
+    assert_same_run_in_process(scenario, out)
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_record(tmp_path):
@@ -510,22 +505,24 @@ def test_bad_scenario_is_a_clean_error(tmp_path, bad):
     assert "scenario" in proc.stderr and "Traceback" not in proc.stderr
 
 
-# One robot on the small map only: on the bundled map it took 16-25 s of the suite and
-# showed nothing the 3 robots there and the small map's robot do not.
-@pytest.mark.parametrize(("map_path", "k"), [(SMALL_MAP, 1), (SMALL_MAP, 3), (BUNDLED_MAP, 3)],
-                         ids=["turtlebot3_world-1", "turtlebot3_world-3", "aws_small_house-3"])
-def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, map_path, k):
+# The small map with the edge pass; the bundled map (2 robots, lone points) is the
+# garbage test's clean run.  One robot on the bundled map took 16-25 s of the suite and
+# showed nothing the others do not.
+@pytest.mark.parametrize("k", [1, 3], ids=["turtlebot3_world-1", "turtlebot3_world-3"])
+def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, k):
     """One loop, one policy: through the bus (one process per part) and in one process,
     the same scenario gives the same trajectories and makespan, to the tick."""
     out = tmp_path / "run"
-    # The edge pass on the small map; the bundled map's runs complete with lone points
-    # (suite time: its edge pass adds 350 s of sim time, 20 s of wall time each).
-    scenario = scenario_for(out, k=k, map_path=map_path, edge_pass=map_path == SMALL_MAP)
+    scenario = scenario_for(out, k=k, map_path=SMALL_MAP, edge_pass=True)
     run_to_end(scenario, out)
+    assert_same_run_in_process(scenario, out)
+
+
+def assert_same_run_in_process(scenario: FleetScenario, out: Path) -> None:
+    """The run record in ``out`` is the in-process loop's run of ``scenario``."""
     record = json.loads((out / "run.json").read_text())
     bus_rows = read_csv(out / "trajectories.csv")
-
-    occ = load_map(map_path)
+    occ = load_map(scenario.map)
     world = build_world(occ, scenario.robot, scenario.start(scenario.robot_ids[0])[:2])
     starts = {r: scenario.start(r) for r in scenario.robot_ids}
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in starts}, SimConfig())
