@@ -88,6 +88,11 @@ class AgentsOnBus:
             if r not in self.routes:
                 return
             if sample.kind == zenoh.SampleKind.PUT:
+                if r not in self.alive and r in self.asked:
+                    # Back (a router that came back, a link that healed): a question
+                    # asked before is lost, or its answer is; ask again now rather than
+                    # after OVERDUE_S (200 s of a robot standing at 40x).
+                    self.asked[r] = (self.asked[r][0], -math.inf)
                 self.alive.add(r)
                 self.joined.add(r)
             else:
