@@ -1,4 +1,5 @@
-"""Shared fixtures: paths to the bundled and shared maps, and small generated maps."""
+"""Shared fixtures: paths to the bundled and shared maps, small generated maps, and
+zenoh sessions on loopback."""
 
 from __future__ import annotations
 
@@ -51,3 +52,18 @@ def tmp_map(tmp_path):
         return write_map(tmp_path, grey, **kw)
 
     return make
+
+
+@pytest.fixture
+def loopback_clients():
+    """Two client sessions to a router of this process, on a free loopback port."""
+    import zenoh
+
+    from fleet import bus
+
+    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
+    router = zenoh.open(bus.session_config("router", listen=[endpoint]))
+    clients = [zenoh.open(bus.session_config("client", connect=[endpoint])) for _ in range(2)]
+    yield clients
+    for s in [*clients, router]:
+        s.close()

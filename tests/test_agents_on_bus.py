@@ -6,25 +6,12 @@ from __future__ import annotations
 import threading
 import time
 
-import pytest
-import zenoh
-
 from fleet import bus
 from fleet.core.robot_base import EventKind
 from fleet.sim import process
 from fleet.sim.process import AgentsOnBus
 
 FLEET = "qa"
-
-
-@pytest.fixture
-def sessions():
-    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
-    router = zenoh.open(bus.session_config("router", listen=[endpoint]))
-    clients = [zenoh.open(bus.session_config("client", connect=[endpoint])) for _ in range(2)]
-    yield clients
-    for s in [*clients, router]:
-        s.close()
 
 
 def wait_until(condition, deadline_s: float) -> bool:
@@ -37,13 +24,13 @@ def wait_until(condition, deadline_s: float) -> bool:
 
 
 def test_a_question_asked_before_an_agent_went_away_is_asked_again_when_it_is_back(
-        sessions, monkeypatch):
+        loopback_clients, monkeypatch):
     """An agent whose token goes and comes back (its router restarted, its link cut and
     healed) never had the question asked before, or its answer was lost: the question
     is overdue as soon as the agent is back, not OVERDUE_S later; one asked of an agent
     that stayed is not."""
     monkeypatch.setattr(process, "OVERDUE_S", 3600.0)  # only the return makes it overdue
-    sim_side, agent_side = sessions
+    sim_side, agent_side = loopback_clients
     agents = AgentsOnBus(sim_side, FLEET, ["robot_1", "robot_2"], threading.Event(), 1.0)
     tokens = {r: agent_side.liveliness().declare_token(bus.alive_key(FLEET, "agent", r))
               for r in ("robot_1", "robot_2")}

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 from conftest import write_map
 from rosbags.typesys import Stores, get_typestore
 
@@ -56,14 +55,9 @@ class Robot:
 
 
 @pytest.fixture
-def link(room):
+def link(loopback_clients):
     """A router, the driver on a client session, the robot on another."""
-    endpoint = f"tcp/127.0.0.1:{bus.free_port()}"
-    router = zenoh.open(bus.session_config("router", listen=[endpoint]))
-    sessions = [zenoh.open(bus.session_config("client", connect=[endpoint])) for _ in range(2)]
-    yield sessions
-    for s in [*sessions, router]:
-        s.close()
+    return loopback_clients
 
 
 def wait_matched(*publishers, deadline_s: float = 10.0) -> None:
