@@ -154,7 +154,8 @@ class RouteMsg(Message, tag="route"):
     after ``wake_ticks`` ticks (0: only on news).  ``lookahead_m`` > 0: send a
     ``near_end`` event once the robot is that close to the last waypoint [m].
     ``flow``: indices into ``waypoints`` of turns to drive through (checked by the
-    agent, ``fleet.core.cornering``); ``tolerance_m`` > 0: reach the waypoints this
+    agent, ``fleet.core.cornering``; 0 on an append: a lane's U-turn through the old
+    last waypoint, see ``fleet.core.controller``); ``tolerance_m`` > 0: reach the waypoints this
     closely (a route along a wall), instead of the base's own tolerance."""
 
     robot: RobotId

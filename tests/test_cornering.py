@@ -15,9 +15,13 @@ from fleet.core.cornering import (
     CORNER_CUT_M,
     FLOW_MAX_RAD,
     TURN_SHARE,
+    UTURN_LEAD_M,
     flow_vertices,
     leg_curve,
     turn_angles,
+    uturn_curve,
+    uturn_is_clear,
+    uturn_points,
 )
 from fleet.core.footprint import blocked_with_border
 from fleet.core.geometry import _point_segment_dist2, segment_is_clear
@@ -205,3 +209,95 @@ def test_in_line_waypoints_of_a_visit_route_are_driven_through_at_full_speed(roo
     cruising = (x > 1.0) & (x < 4.5)
     assert v[cruising].min() > 0.29
     assert np.hypot(*(rows[-1, 1:3] - line[-1])) <= 0.003
+
+
+def drive_lanes(room, lane: np.ndarray, turn: np.ndarray, on: np.ndarray, flow: tuple[int, ...],
+                at_m: float = 0.3):
+    """Rows (t, x, y, theta, v, on a curve) of a base driving a lane (its last two
+    waypoints), extended ``at_m`` before the lane's end with the U-turn ``turn`` (its
+    waypoints after the lane's end, ``flow`` as the agent sends it), and as it nears
+    the next lane's start, with that lane on to ``on``: as an agent plans lanes."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    d = lane[1] - lane[0]
+    states = sim.reset(0, {"a": (lane[0, 0], lane[0, 1], math.atan2(d[1], d[0]))})
+    base = RobotBase()
+    base.follow(1, lane, 0, lookahead_m=at_m)
+    rows, extensions = [], [(turn, flow, 0.15), (on, (), 0.0)]
+    for tick in range(20_000):
+        st = states["a"]
+        rows.append((st.t, st.x, st.y, st.theta, st.v,
+                     base.follower is not None and base.follower.on_curve))
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind == EventKind.NEAR_END and extensions:
+            points, marks, ahead = extensions.pop(0)
+            base.follow(2, points, tick, append=True, lookahead_m=ahead, flow=marks)
+            command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                         st.collisions, st.nearest)
+        if kind == EventKind.DONE:
+            break
+        assert kind in (None, EventKind.NEAR_END)
+        states = sim.step({"a": command})
+    assert not sim.collisions and not extensions
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("beyond", [0.0, 0.15])
+def test_a_lanes_u_turn_is_driven_as_one_curve_entered_at_speed(room, beyond):
+    """Two quarter turns one lane (0.3 m) apart, planned as the robot nears the lane's
+    end: driven as one curve from the lane at speed onto the next lane, never stopping,
+    within the U-turn's points (at the lane's end, or half a lane past it), and on
+    along the next lane without a stop; seconds faster than turning in place."""
+    lane = np.array([[1.0, 1.0], [1.6, 1.0]])
+    shift = np.array([[1.6 + beyond, 1.0], [1.6 + beyond, 1.3]])[0 if beyond else 1:]
+    turn = np.vstack([shift, [[1.3, 1.3]]])
+    on = np.array([[0.6, 1.3]])
+    points = uturn_points(lane[0], np.vstack([lane[1:], turn]))
+    assert points is not None and np.allclose(points[0], [1.6 - UTURN_LEAD_M, 1.0])
+    rows = drive_lanes(room, lane, turn, on, (0,))
+    stopping = drive_lanes(room, lane, turn, on, ())
+    t, x, y, v = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 4]
+    between = (t > 2.0) & (t < t[-1] - 1.0)  # started, and not yet braking at the end
+    assert v[between].min() > 0.1  # no stop
+    assert rows[between, 5].any()
+    curve = uturn_curve(points, DriveLimits())
+    on_curve = rows[rows[:, 5] > 0]
+    # Within 3 mm of it (measured: 2.2 mm), of the 1 cm the agent checks it with.
+    assert deviation(on_curve[:, 1:3], curve.xy).max() <= 0.003
+    assert x.max() <= 1.6 + beyond + 0.002 and x.max() >= 1.6 + beyond - 0.01
+    assert np.hypot(x[-1] - 0.6, y[-1] - 1.3) <= 0.02
+    assert stopping[-1, 0] - t[-1] > 2.0  # measured: 2.6 s (2.55 s reaching past)
+    turning = (np.abs(stopping[:, 4]) < 0.005)
+    assert turning.sum() > 40 and (np.abs(v[between]) < 0.005).sum() == 0
+
+
+def test_a_u_turn_asked_for_too_late_is_driven_point_and_go(room):
+    """The U-turn comes when the robot already brakes for the lane's end: it stops
+    there and turns in place, as without one, and still reaches the next lane."""
+    lane = np.array([[1.0, 1.0], [1.6, 1.0]])
+    turn = np.array([[1.6, 1.3], [1.3, 1.3]])
+    late = drive_lanes(room, lane, turn, np.array([[0.6, 1.3]]), (0,), at_m=0.05)
+    assert not late[:, 5].any()
+    assert np.hypot(late[-1, 1] - 0.6, late[-1, 2] - 1.3) <= 0.02
+
+
+def test_a_u_turn_whose_curve_would_touch_a_wall_is_not_clear(room):
+    """Reaching past the lane's end into a wall is not clear; turned at the lane's end,
+    0.01 m more than the radius clear of the wall, it is; two turns to opposite sides
+    are no U-turn."""
+    res = room.resolution_m
+    to_px = lambda xy: xy / res  # noqa: E731 (the map frame is the pixels, scaled)
+    free = blocked_with_border(room.free)
+    r_px = 0.16 / res
+    # The last point of the lane y = 1 m where the disk is clear, less 5 mm (the map
+    # frame's x is the pixel rows here).
+    xs = np.arange(3.0, 4.5, 0.001)
+    clear = [segment_is_clear(free, 2.0 / res, 1.0 / res, x / res, 1.0 / res, r_px) for x in xs]
+    end = float(xs[np.argmin(clear)] - 0.005)
+    lane = np.array([end - 0.6, 1.0])
+    at_end = uturn_points(lane, np.array([[end, 1.0], [end, 1.3], [end - 0.3, 1.3]]))
+    past = uturn_points(lane, np.array([[end, 1.0], [end + 0.15, 1.0], [end + 0.15, 1.3],
+                                        [end - 0.3, 1.3]]))
+    assert uturn_is_clear(at_end, to_px, free, r_px, DriveLimits())
+    assert not uturn_is_clear(past, to_px, free, r_px, DriveLimits())
+    assert uturn_points(lane, np.array([[end, 1.0], [end, 1.3], [end + 0.3, 1.3]])) is None

@@ -20,6 +20,15 @@ heading):
   few millimetres off a waypoint nor the heading tolerance carries the robot off the
   checked segment.
 
+A lane's U-turn is the other exception: an extension whose ``flow`` holds 0 asks for
+the turn from the old last waypoint (a lane's end) through the extension's first (the
+shift) to its second (the next lane's start) to be driven as one curve
+(``fleet.core.cornering.uturn_curve``, checked by the agent), entered at speed from the
+straight run towards the lane's end.  Its end is a stop unless the route goes on
+straight from there when extended; then the curve ends at the speed that run allows.
+A robot too late for the curve (it already brakes for the lane's end) drives the turn
+point-and-go.
+
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
 waypoint and stops on it before it turns.
@@ -47,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.core.cornering import Curve, leg_curve
+from fleet.core.cornering import Curve, leg_curve, uturn_curve, uturn_points, with_end_speed
 from fleet.core.kinematics import DriveLimits, wrap_angle
 
 TRACK_LENGTH_M = 0.05  # the curve tracker's length scale [m]
@@ -75,6 +84,7 @@ class _Run:
     first: int
     last: int
     sample: int = 0
+    entered_mps: float = 0.0  # the speed the curve may start at (a U-turn's: entered moving)
 
 
 @dataclass(frozen=True)
@@ -120,16 +130,30 @@ class WaypointFollower:
         self._starts = {0}  # first waypoints of the route and of each extension: stops
         self._run: _Run | None = None  # the curve being driven
         self._next_run: _Run | None = None  # the curve to drive once turned onto it
+        # (a lane's end, the next lane's start) of a U-turn to drive as a curve
+        self._uturn_at: tuple[int, int] | None = None
+        self._rolling = False  # came off a curve's end at speed, onto a straight run
 
     def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
         """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``.  The
-        old last waypoint stays a stop (a curve being driven ends there)."""
+        old last waypoint stays a stop (a curve being driven ends there), unless
+        ``flow`` holds 0 (a lane's U-turn through it, see the module) or the route goes
+        on straight from the end of the curve being driven."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         base = len(self._xy)
         self.waypoints = np.vstack([self.waypoints, points])
         self._xy += [(float(a), float(b)) for a, b in points]
         self._marked |= {base + k for k in flow if k >= 1}
         self._starts.add(base)
+        if 0 in flow and base >= 2 and len(points) >= 2 and self._run is None:
+            self._uturn_at = (base - 1, len(self._xy) - 1)
+        run = self._run
+        if run is not None and run.last == base - 1 and 0 not in flow and len(points):
+            straight = self._straight_from(run.last)
+            if straight > 0:
+                lim = self.params.limits
+                end = min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 * straight))
+                run.curve = with_end_speed(run.curve, lim, run.entered_mps, end)
 
     @property
     def done(self) -> bool:
@@ -150,6 +174,59 @@ class WaypointFollower:
         (ax, ay), (bx, by), (cx, cy) = self._xy[k - 1], self._xy[k], self._xy[k + 1]
         turn = wrap_angle(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax))
         return abs(turn) > self.params.straight_rad
+
+    def _straight_from(self, k: int) -> float:
+        """The length [m] of the straight run of waypoints on from waypoint k, in line
+        with the way into it (0 where the route turns there or ends)."""
+        pts = self._xy
+        if k < 1 or k + 1 >= len(pts):
+            return 0.0
+        heading = math.atan2(pts[k][1] - pts[k - 1][1], pts[k][0] - pts[k - 1][0])
+        total = 0.0
+        for j in range(k, len(pts) - 1):
+            dx, dy = pts[j + 1][0] - pts[j][0], pts[j + 1][1] - pts[j][1]
+            if j in self._marked or abs(wrap_angle(math.atan2(dy, dx) - heading)) > \
+                    self.params.straight_rad:
+                break
+            total += math.hypot(dx, dy)
+        return total
+
+    def _enter_uturn(self, x: float, y: float, v: float) -> None:
+        """Onto the U-turn's curve from the straight run towards the lane's end, if the
+        robot is on that run and no faster than the curve allows where it is; else the
+        turn is driven point-and-go."""
+        k, last = self._uturn_at
+        if self.index < k or self.turning:
+            return  # not yet on the run into the lane's end
+        self._uturn_at = None
+        if self.index > k:
+            return
+        pts = uturn_points(self.waypoints[k - 1], self.waypoints[k:last + 1])
+        if pts is None:
+            return
+        lim = self.params.limits
+        straight = self._straight_from(last)
+        end = min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 * straight))
+        curve = uturn_curve(pts, lim, end)
+        # Where the curve passes each of the route's waypoints, the lane's end among
+        # them (not a point of the curve where the turn reaches past it).
+        at = [0.0]
+        for j in range(k, last + 1):
+            lo = int(np.searchsorted(curve.s, at[-1]))
+            gap = np.hypot(curve.xy[lo:, 0] - self._xy[j][0], curve.xy[lo:, 1] - self._xy[j][1])
+            at.append(float(curve.s[lo + int(np.argmin(gap))]))
+        at[-1] = float(curve.s[-1])
+        curve = Curve(curve.xy, curve.s, curve.theta, curve.kappa, curve.speed, np.array(at))
+        seg = pts[1] - pts[0]
+        length = float(np.hypot(*seg))
+        along = ((x - pts[0][0]) * seg[0] + (y - pts[0][1]) * seg[1]) / length
+        across = ((y - pts[0][1]) * seg[0] - (x - pts[0][0]) * seg[1]) / length
+        j = int(np.searchsorted(curve.s, max(along, 0.0)))
+        if not 0 <= along < curve.vertex_s[1] or j >= len(curve.s) or \
+                abs(across) > TRACK_ABORT_M / 2 or \
+                abs(v) > curve.speed[j] + lim.max_accel_mps2 * self.params.dt_s:
+            return
+        self._run = _Run(curve, k - 1, last, j, lim.max_speed_mps)
 
     def _curve_from(self, first: int) -> _Run | None:
         """The leg from stop ``first`` to the next stop as a curve, when it has a marked
@@ -235,6 +312,7 @@ class WaypointFollower:
                                  and float(c.s[-1] - c.s[j]) <= END_ARC_M):
             self._run = None
             self.index = run.last  # reached, or the last few millimetres point-and-go
+            self._rolling = float(c.speed[-1]) > 0.0
             return None
         if abs(e_y) > TRACK_ABORT_M or abs(e_th) > TRACK_ABORT_RAD:
             self._run = None
@@ -256,6 +334,8 @@ class WaypointFollower:
         """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega)."""
         p = self.params
         lim = p.limits
+        if self._uturn_at is not None and self._run is None:
+            self._enter_uturn(x, y, v)
         if self._run is not None:
             tracked = self._track(x, y, theta, v)
             if tracked is not None:
@@ -270,7 +350,11 @@ class WaypointFollower:
                 # a few millimetres off the stop is not it).
                 self._next_run = self._curve_from(self.index - 1) \
                     if self._marked and not self.done else None
-                self.turning = self.done or self._needs_turn(x, y, theta)
+                # Off a curve's end at speed onto the straight run on: within the
+                # driving band of the heading error, not a stop to turn by a few mrad.
+                self.turning = self.done or self._needs_turn(x, y, theta,
+                                                             3.0 if self._rolling else 1.0)
+                self._rolling = False
                 continue
             break
         if self.done:
@@ -352,5 +436,5 @@ class WaypointFollower:
         tx, ty = self._xy[self.index]
         return wrap_angle(math.atan2(ty - y, tx - x) - theta)
 
-    def _needs_turn(self, x: float, y: float, theta: float) -> bool:
-        return abs(self._heading_error(x, y, theta)) > self.params.heading_tolerance_rad
+    def _needs_turn(self, x: float, y: float, theta: float, slack: float = 1.0) -> bool:
+        return abs(self._heading_error(x, y, theta)) > slack * self.params.heading_tolerance_rad

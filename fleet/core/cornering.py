@@ -55,6 +55,14 @@ SAMPLE_M = 0.005  # the curve's sample spacing [m]
 TURN_SHARE = 0.8  # of the turn-rate limit, on a curve
 ANGULAR_SHARE = 0.4  # of the angular acceleration limit, for each of its two terms
 MIN_CORNER_SPEED_MPS = 0.03  # a curve slower than this somewhere: a stop is as good
+# A lane's U-turn (its end, the shift to the next lane, that lane's start: two quarter
+# turns one lane apart) is driven as one curve from this far before the lane's end [m]:
+# fillets of up to half the shift, the curvature ramped over UTURN_SMOOTHING_M.  Turned
+# in place, each quarter turn costs about 2.15 s more than driving straight on.
+UTURN_LEAD_M = 0.3
+UTURN_CUT_M = 0.07  # a U-turn's fillet passes at most this inside its vertex [m]
+UTURN_SMOOTHING_M = 0.16
+UTURN_TURN_RAD = (1.2, 1.95)  # each of a U-turn's two turns, same side [rad]
 
 
 def turn_angles(points: np.ndarray) -> np.ndarray:
@@ -97,8 +105,10 @@ class Curve:
         return np.r_[0.0, np.cumsum(np.diff(self.s) / np.maximum(mean, 1e-9))]
 
 
-def fillet_distances(points: np.ndarray, rounded: np.ndarray) -> np.ndarray:
-    """d [m] per vertex of a leg (see the module): 0 where the vertex is not rounded."""
+def fillet_distances(points: np.ndarray, rounded: np.ndarray,
+                     cut_m: float = CORNER_CUT_M) -> np.ndarray:
+    """d [m] per vertex of a leg (see the module; ``cut_m`` in place of CORNER_CUT_M): 0
+    where the vertex is not rounded."""
     pts = np.asarray(points, dtype=float)
     n = len(pts)
     length = np.hypot(*np.diff(pts, axis=0).T)
@@ -107,13 +117,17 @@ def fillet_distances(points: np.ndarray, rounded: np.ndarray) -> np.ndarray:
     for k in range(1, n - 1):
         if not rounded[k] or turn[k] <= 0.0:
             continue
-        d[k] = min(length[k - 1] / 2, length[k] / 2, CORNER_CUT_M / math.tan(turn[k] / 4))
+        d[k] = min(length[k - 1] / 2, length[k] / 2, cut_m / math.tan(turn[k] / 4))
     return d
 
 
-def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) -> Curve:
+def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits,
+              cut_m: float = CORNER_CUT_M, smoothing_m: float = SMOOTHING_M,
+              start_mps: float = 0.0, end_mps: float = 0.0) -> Curve:
     """The curve of a leg (points [m], from a stop to a stop) whose ``rounded`` inner
-    vertices are rounded off (see the module); other inner vertices keep their kink."""
+    vertices are rounded off (see the module); other inner vertices keep their kink.
+    ``cut_m`` and ``smoothing_m`` replace CORNER_CUT_M and SMOOTHING_M; ``start_mps``,
+    ``end_mps`` > 0: the leg starts or ends at up to that speed instead of a stop."""
     pts = np.asarray(points_m, dtype=float)
     rounded = np.asarray(rounded, dtype=bool).copy()
     rounded[0] = rounded[-1] = False
@@ -121,7 +135,7 @@ def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) ->
     length = np.hypot(*steps.T)
     heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
     turn = np.abs(np.diff(heading))
-    d = fillet_distances(pts, rounded)
+    d = fillet_distances(pts, rounded, cut_m)
     arc = np.zeros(len(pts))
     inner = d[1:-1] > 0
     # A fillet's arc is d / tan(turn / 2) x turn, 2 d in the limit of no turn (a vertex
@@ -146,7 +160,7 @@ def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) ->
     raw = np.interp(s, knots_s, knots_th)
     cum = np.r_[0.0, np.cumsum(0.5 * (raw[:-1] + raw[1:]) * np.diff(s))]
     idx = np.arange(len(s))
-    half = np.minimum.reduce([np.full(len(s), round(SMOOTHING_M / 2 / SAMPLE_M)), idx,
+    half = np.minimum.reduce([np.full(len(s), round(smoothing_m / 2 / SAMPLE_M)), idx,
                               len(s) - 1 - idx])
     lo, hi = idx - half, idx + half
     width = s[hi] - s[lo]
@@ -163,14 +177,24 @@ def leg_curve(points_m: np.ndarray, rounded: np.ndarray, limits: DriveLimits) ->
     kappa = np.zeros(len(s))
     kappa[:-1] += 0.5 * per_cell
     kappa[1:] += 0.5 * per_cell
-    cap, accel = speed_caps(s, kappa, limits)
+    cap, accel = speed_caps(s, kappa, limits, start_mps, end_mps)
     return Curve(xy, s, theta, kappa, _passes(s, cap, accel), vertex_s)
 
 
-def speed_caps(s: np.ndarray, kappa: np.ndarray, limits: DriveLimits
+def with_end_speed(curve: Curve, limits: DriveLimits, start_mps: float, end_mps: float
+                   ) -> Curve:
+    """The curve with its speed profile made again for a start and an end at up to
+    ``start_mps`` and ``end_mps`` (0: a stop)."""
+    cap, accel = speed_caps(curve.s, curve.kappa, limits, start_mps, end_mps)
+    return Curve(curve.xy, curve.s, curve.theta, curve.kappa, _passes(curve.s, cap, accel),
+                 curve.vertex_s)
+
+
+def speed_caps(s: np.ndarray, kappa: np.ndarray, limits: DriveLimits,
+               start_mps: float = 0.0, end_mps: float = 0.0
                ) -> tuple[np.ndarray, np.ndarray]:
     """(speed cap [m/s], acceleration limit [m/s^2]) per sample of a curve (see the
-    module); the caps at both ends are 0 (stops)."""
+    module); the caps at both ends are ``start_mps`` and ``end_mps`` (0: stops)."""
     lim = limits
     k = np.abs(kappa)
     dk = np.abs(np.gradient(kappa, s)) if len(s) > 2 else np.zeros_like(s)
@@ -178,7 +202,8 @@ def speed_caps(s: np.ndarray, kappa: np.ndarray, limits: DriveLimits
     cap = np.minimum(lim.max_speed_mps, TURN_SHARE * lim.max_turn_rate_rps / np.maximum(k, 1e-9))
     cap = np.minimum(cap, np.sqrt(alpha / np.maximum(dk, 1e-9)))
     accel = np.minimum(lim.max_accel_mps2, alpha / np.maximum(k, 1e-9))
-    cap[0] = cap[-1] = 0.0
+    cap[0] = min(cap[0], start_mps)
+    cap[-1] = min(cap[-1], end_mps)
     return cap, accel
 
 
@@ -267,3 +292,41 @@ def _failing_samples(curve: Curve, to_px: Callable[[np.ndarray], np.ndarray],
     if not out and cap.min() < MIN_CORNER_SPEED_MPS:
         out.append(int(np.argmin(cap)))
     return out
+
+
+def uturn_points(before: np.ndarray, through: np.ndarray) -> np.ndarray | None:
+    """The points [m] of a lane's U-turn driven as a curve: from UTURN_LEAD_M before the
+    lane's end ``through[0]`` (on the way from ``before``) through ``through`` (the end,
+    the shift, the next lane's start; the shift may lie beyond the end, the turn then
+    reaching past it); None when the route does not turn there as a U (two turns, each
+    within UTURN_TURN_RAD, to the same side).  Points in line on the way are left out."""
+    end = np.asarray(through[0], dtype=float)
+    way = end - np.asarray(before, dtype=float)
+    gap = float(np.hypot(*way))
+    if gap < 1e-9:
+        return None
+    pts = np.vstack([end - way / gap * UTURN_LEAD_M, np.asarray(through, dtype=float)])
+    turn = signed_turns(pts)
+    bent = np.abs(turn) > 1e-6
+    bends = turn[bent]
+    lo, hi = UTURN_TURN_RAD
+    if len(bends) != 2 or bends[0] * bends[1] <= 0 or \
+            not (lo <= abs(bends[0]) <= hi and lo <= abs(bends[1]) <= hi):
+        return None
+    # Points in line dropped: a fillet reaches up to half of each segment beside it.
+    bent[0] = bent[-1] = True
+    return pts[bent]
+
+
+def uturn_curve(points_m: np.ndarray, limits: DriveLimits, end_mps: float = 0.0) -> Curve:
+    """The curve of a U-turn's points (``uturn_points``), entered at speed."""
+    return leg_curve(points_m, np.ones(len(points_m), dtype=bool), limits, UTURN_CUT_M,
+                     UTURN_SMOOTHING_M, limits.max_speed_mps, end_mps)
+
+
+def uturn_is_clear(points_m: np.ndarray, to_px: Callable[[np.ndarray], np.ndarray],
+                   blocked_padded: np.ndarray, radius_px: float, limits: DriveLimits) -> bool:
+    """The U-turn's curve keeps the disk of ``radius_px`` clear and is nowhere slower
+    than MIN_CORNER_SPEED_MPS (see ``flow_vertices``)."""
+    return not _failing_samples(uturn_curve(points_m, limits), to_px, blocked_padded,
+                                radius_px, limits)
