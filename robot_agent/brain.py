@@ -7,6 +7,9 @@ route (waypoints [m]) or a hold (stand still, ask again after some ticks), the c
 newly covered and its intent (the cell it is heading for).  When a route to a cell's
 anchor is done the cell is covered and the planner (``robot_agent.planner``, same rules
 and escapes as offline) picks the next one among the uncovered cells of the region.
+Near a lane's end the planner is run on one cell further: a shift followed by the way
+back along the next lane is sent as one U-turn that the base drives as a curve
+(``_uturn_or``).
 
 Peers enter as inhibitory input: a peer's cell and its edge neighbours are blocked
 (anchors of edge neighbours are closer than two robot radii), and so is the cell it
@@ -28,7 +31,7 @@ from scipy.spatial import cKDTree
 
 from fleet.core.choices import Rule
 from fleet.core.completion import NO_WAY_IN, REACH_M
-from fleet.core.cornering import flow_vertices
+from fleet.core.cornering import flow_vertices, uturn_is_clear, uturn_points
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
 from fleet.core.kinematics import DriveLimits
@@ -67,6 +70,10 @@ PARK_CLEAR_M = 0.6
 # A move to a cell asks its base for NEAR_END this far before the anchor [m]: braking
 # from full speed takes 0.09 m plus a tick, so a move planned then drives on through.
 LOOKAHEAD_M = 0.15
+# A move to a lane's likely end asks for NEAR_END from this far [m]: the next lane's
+# start is planned then, and the U-turn's curve starts UTURN_LEAD_M before the end.
+# At most the reach of a plausible claim (CLAIM_REACH_CELLS) to the shift's cell.
+UTURN_LOOKAHEAD_M = 0.3
 
 
 class GiveUp(StrEnum):
@@ -173,6 +180,9 @@ class AgentBrain:
         self.mode = Mode.STARTING
         self.early = False  # the robot has arrived, for planning, at the route it drives out
         self.extension_seq: int | None = None  # the event whose answer appended a move
+        # The cell whose one-waypoint move was appended to the route, straight on from
+        # the anchor before it: the way into a lane's end that a U-turn is checked from.
+        self.appended_to = -1
         self.given_up = dict.fromkeys(GiveUp, 0)  # completion points given up, by reason
 
     # -- inputs from the bus ---------------------------------------------------------
@@ -623,6 +633,7 @@ class AgentBrain:
         if event == EventKind.NEAR_END:
             return self._near_end(x, y, seq)
         extension_seq, self.extension_seq = self.extension_seq, None
+        self.appended_to = -1
         if event in (EventKind.BUMPED, EventKind.BLOCKED, EventKind.STUCK) and self.driving:
             self.early = False
             if self.target < 0:
@@ -683,6 +694,7 @@ class AgentBrain:
         go_on = Decision(np.zeros((0, 2)), 0, [], append=True)
         if not self.driving or self.target < 0 or self.early or self.mode != Mode.MOVING:
             return go_on
+        came_from = self.state.cell
         newly = self._arrive()
         self.early = True
         if not self.route and not self.targets().any():
@@ -695,8 +707,51 @@ class AgentBrain:
             return Decision(go_on.waypoints, 0, decision.covered, append=True)
         self.early = False
         self.extension_seq = seq
+        decision = self._uturn_or(decision, came_from)
+        self.appended_to = self.target if len(decision.waypoints) == 1 else -1
         return Decision(decision.waypoints, 0, decision.covered, append=True,
-                        lookahead_m=LOOKAHEAD_M)
+                        lookahead_m=decision.lookahead_m, flow=decision.flow)
+
+    def _uturn_or(self, decision: Decision, came_from: int) -> Decision:
+        """The move just planned from a lane's end (the robot about to reach it, coming
+        from cell ``came_from``) as a U-turn into the next lane when it is a shift and
+        the planner, run on from the shift's cell, goes back along the lane: both cells
+        in one extension whose turns the base drives as one curve (``fleet.core.
+        cornering.uturn_curve``, checked here).  Otherwise ``decision`` as it is, and
+        the planner's state as it was."""
+        grid = self.world.grid
+        end, shift = self.state.cell, self.target
+        lane = self.state.heading
+        # The base builds the curve from the way into the lane's end as it has it: only
+        # a move appended straight on from the cell before, as checked here.
+        if came_from < 0 or lane < 0 or self.route or len(decision.waypoints) != 1 or \
+                self.appended_to != end or \
+                (grid.neighbours[end, (lane + 2) % 8] != shift and \
+                grid.neighbours[end, (lane + 6) % 8] != shift):
+            return decision
+        state = self.state
+        saved = (state.cell, state.heading, state.lane_dir, state.shift_dir,
+                 state.activity.copy(), self.route, bool(self.known_covered[shift]))
+        covered = self._arrive()  # at the shift's cell, for planning
+        route = self._plan()
+        start = route[0] if len(route) == 1 else -1
+        ok = start >= 0 and grid.neighbours[shift, (lane + 4) % 8] == start and \
+            start not in self.blocked_cells() and \
+            len(grid.move_polyline(came_from, end)) == 2 and \
+            len(grid.move_polyline(shift, start)) == 2
+        through = self._uturn_through(came_from, end, shift, start) if ok else None
+        if through is None:
+            (state.cell, state.heading, state.lane_dir, state.shift_dir, activity,
+             self.route, was_covered) = saved
+            state.activity[:] = activity
+            self.known_covered[shift] = was_covered
+            self.target = shift
+            return decision
+        self.target = start
+        move = self._follow(through[1:], start, decision.covered + covered)
+        move.lookahead_m = self._lookahead_to(start)
+        move.flow = (0,)
+        return move
 
     def _next(self, x: float, y: float, newly: list[int]) -> Decision:
         if not self.route:
@@ -747,8 +802,51 @@ class AgentBrain:
         points = self._lead_in(x, y, self.world.route_xy([self.state.cell, nxt],
                                                          straighten=False))
         move = self._follow(points, nxt, newly)
-        move.lookahead_m = LOOKAHEAD_M
+        move.lookahead_m = self._lookahead_to(nxt)
         return move
+
+    def _uturn_through(self, came_from: int, end: int, shift: int, start: int
+                       ) -> np.ndarray | None:
+        """The waypoints [m] of a U-turn from the lane's ``end`` over ``shift`` to the next
+        lane's ``start`` (cells), the lane's end first, or None where no curve is clear.
+        The turn reaches half the shift past the lane's end where the cells beyond are
+        free floor that no peer holds: its sweep then covers both lanes' last disks;
+        turned at the end itself, it leaves two lobes by the corners, which only the
+        edge pass sweeps (where the lane ends at a wall).  ``came_from``: the cell the
+        lane comes from."""
+        grid = self.world.grid
+        fl = self.world.floor
+        anchors = self.world.to_xy(grid.anchors[[came_from, end, shift, start]])
+        way = anchors[1] - anchors[0]
+        reach = float(np.hypot(*(anchors[2] - anchors[1]))) / 2
+        lane = self.state.heading
+        beyond = [int(grid.neighbours[c, lane]) for c in (end, shift)]
+        blocked = self.blocked_cells(avoided=False)
+        offsets = [reach, 0.0] if all(b not in blocked for b in beyond) else [0.0]
+        for off in offsets:
+            shifted = anchors[1:3] + way / max(float(np.hypot(*way)), 1e-9) * off
+            through = np.vstack([anchors[1:2], shifted, anchors[3:]]) if off > 0 else \
+                anchors[1:]
+            pts = uturn_points(anchors[0], through)
+            # The waypoints past the lane's end are driven point-and-go by a base too
+            # late for the curve or thrown off it: their legs must be clear too (one
+            # that was not drove into a wall, turtlebot3_world).
+            if pts is not None and uturn_is_clear(pts, self._to_px, self.lattice[0],
+                                                  fl.clear_radius_px, self.limits) and (
+                    off == 0 or polyline_is_clear(self.lattice[0], self._to_px(through),
+                                                  fl.clear_radius_px)):
+                return through
+        return None
+
+    def _lookahead_to(self, cell: int) -> float:
+        """How far before ``cell``'s anchor the base is to report NEAR_END [m]: farther
+        where the lane likely ends there (the cell on in the same direction is not one
+        to cover), so that a U-turn can be planned in time."""
+        grid = self.world.grid
+        d = grid.blocks[cell] - grid.blocks[self.state.cell]
+        k = int(np.rint(np.arctan2(-d[0], d[1]) / (np.pi / 4))) % 8
+        on = int(grid.neighbours[cell, k])
+        return LOOKAHEAD_M if on >= 0 and self.targets()[on] else UTURN_LOOKAHEAD_M
 
     def _lead_in(self, x: float, y: float, points: np.ndarray) -> np.ndarray:
         """``points`` [m] of a move from the robot's cell, led in from where the robot

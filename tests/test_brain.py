@@ -97,6 +97,52 @@ def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
     assert stops <= 0.75 * len(covered), (stops, len(covered))  # 71 for 70 before
 
 
+def cover_alone(occ, world, ticks: int, flow: bool) -> tuple[list[int], list[int], int]:
+    """(cells covered in order, the tick of each, ticks driven as a curve) of one brain
+    and its base on the floor, from its most open cell; ``flow``: the routes' marks
+    reach the base (else every turn is a stop and a turn in place)."""
+    grid = world.grid
+    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    x0, y0 = world.anchor_xy(start)
+    brain = AgentBrain(world, "robot_1", rank=0)
+    brain.assign(list(range(world.n_cells)), 1)
+    sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
+    st = sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"]
+    base = RobotBase(BaseParams())
+    covered, when, curving, events = [], [], 0, 0
+    for tick in range(ticks):
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind is not None:
+            events += 1
+            decision = brain.decide(kind, tick, st.x, st.y, events, base.route_id)
+            covered += decision.covered
+            when += [tick] * len(decision.covered)
+            base.follow(events if len(decision.waypoints) else base.route_id,
+                        decision.waypoints, tick, decision.wake_ticks, decision.append,
+                        decision.lookahead_m, decision.flow if flow else ())
+            command, _ = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                      st.collisions, st.nearest)
+        curving += base.follower is not None and base.follower.on_curve
+        st = sim.step({"robot_1": command})["robot_1"]
+    assert not sim.collisions
+    return covered, when, curving
+
+
+def test_a_brain_plans_a_lanes_u_turn_that_its_base_drives_as_one_curve(world):
+    """Near a lane's end the brain plans the shift and the next lane's start at once,
+    and its base drives the two quarter turns as one curve: the same cells covered in
+    the same order, the first 70 of them sooner than turning in place at each end."""
+    occ, world = world
+    covered, when, curving = cover_alone(occ, world, 3000, flow=True)
+    plain, plain_when, plain_curving = cover_alone(occ, world, 3000, flow=False)
+    assert plain_curving == 0 and curving > 100
+    assert len(covered) == len(set(covered)) >= 70
+    assert covered[:70] == plain[:70]
+    # Measured: the 70th cell at tick 2799 against 2901 (two U-turns on this small map).
+    assert when[69] < plain_when[69] - 60, (when[69], plain_when[69])
+
+
 def test_a_lost_body_blocks_every_anchor_within_two_radii_of_it(world):
     _, world = world
     book = CoverageBook(world, ["robot_1", "robot_2"])
