@@ -707,18 +707,20 @@ class AgentBrain:
             return Decision(go_on.waypoints, 0, decision.covered, append=True)
         self.early = False
         self.extension_seq = seq
-        decision = self._uturn_or(decision, came_from)
+        decision = self._uturn_or(decision, came_from, (x, y))
         self.appended_to = self.target if len(decision.waypoints) == 1 else -1
         return Decision(decision.waypoints, 0, decision.covered, append=True,
                         lookahead_m=decision.lookahead_m, flow=decision.flow)
 
-    def _uturn_or(self, decision: Decision, came_from: int) -> Decision:
+    def _uturn_or(self, decision: Decision, came_from: int, here: tuple[float, float]
+                  ) -> Decision:
         """The move just planned from a lane's end (the robot about to reach it, coming
         from cell ``came_from``) as a U-turn into the next lane when it is a shift and
         the planner, run on from the shift's cell, goes back along the lane: both cells
         in one extension whose turns the base drives as one curve (``fleet.core.
         cornering.uturn_curve``, checked here).  Otherwise ``decision`` as it is, and
-        the planner's state as it was."""
+        the planner's state as it was.  ``here``: where the robot stands [m]; the cells
+        claimed now must be plausible claims from there (``FleetWorld.claims_near``)."""
         grid = self.world.grid
         end, shift = self.state.cell, self.target
         lane = self.state.heading
@@ -737,6 +739,7 @@ class AgentBrain:
         start = route[0] if len(route) == 1 else -1
         ok = start >= 0 and grid.neighbours[shift, (lane + 4) % 8] == start and \
             start not in self.blocked_cells() and \
+            self.world.claims_near([end, shift, start], here) and \
             len(grid.move_polyline(came_from, end)) == 2 and \
             len(grid.move_polyline(shift, start)) == 2
         through = self._uturn_through(came_from, end, shift, start) if ok else None
