@@ -301,3 +301,17 @@ def test_a_u_turn_whose_curve_would_touch_a_wall_is_not_clear(room):
     assert uturn_is_clear(at_end, to_px, free, r_px, DriveLimits())
     assert not uturn_is_clear(past, to_px, free, r_px, DriveLimits())
     assert uturn_points(lane, np.array([[end, 1.0], [end, 1.3], [end + 0.3, 1.3]])) is None
+
+
+def test_a_waypoint_turning_less_than_straight_is_passed_at_speed_without_a_swing(room):
+    """A completion route's vertex turning by 0.017 rad (under STRAIGHT_RAD: driven
+    through) is passed at full speed and the robot drives on along the next leg; told
+    to turn by that much in place as it passed, it swung round while braking, into a
+    wall 3 mm off (ipa_office_e)."""
+    route = np.array([[0.5, 1.0], [2.2, 1.029], [3.3, 1.029]])
+    assert 0.01 < turn_angles(route)[1] < STRAIGHT_RAD
+    rows = drive(room, route, (), tolerance_m=0.003)
+    x, v = rows[:, 1], rows[:, 4]
+    around = (x > 2.0) & (x < 2.5)
+    assert v[around].min() > 0.29
+    assert deviation(rows[:, 1:3], route).max() < 0.003

@@ -73,6 +73,10 @@ LINE_END_M = 0.01  # the last this of a tracked segment is steered at its end [m
 # tracking a few centimetres of segment from a stop a few millimetres off it asked for
 # turns the robot stopped for (a curve's short legs driven point-and-go 20 % slower).
 LINE_MIN_M = 0.1
+# A robot driving on turns in place only once its heading error exceeds this many
+# heading tolerances; one passing a waypoint faster than ROLLING_MPS [m/s] too.
+DRIVING_BAND = 3.0
+ROLLING_MPS = 0.05
 
 
 @dataclass
@@ -132,7 +136,6 @@ class WaypointFollower:
         self._next_run: _Run | None = None  # the curve to drive once turned onto it
         # (a lane's end, the next lane's start) of a U-turn to drive as a curve
         self._uturn_at: tuple[int, int] | None = None
-        self._rolling = False  # came off a curve's end at speed, onto a straight run
 
     def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
         """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``.  The
@@ -312,7 +315,6 @@ class WaypointFollower:
                                  and float(c.s[-1] - c.s[j]) <= END_ARC_M):
             self._run = None
             self.index = run.last  # reached, or the last few millimetres point-and-go
-            self._rolling = float(c.speed[-1]) > 0.0
             return None
         if abs(e_y) > TRACK_ABORT_M or abs(e_th) > TRACK_ABORT_RAD:
             self._run = None
@@ -350,11 +352,13 @@ class WaypointFollower:
                 # a few millimetres off the stop is not it).
                 self._next_run = self._curve_from(self.index - 1) \
                     if self._marked and not self.done else None
-                # Off a curve's end at speed onto the straight run on: within the
-                # driving band of the heading error, not a stop to turn by a few mrad.
-                self.turning = self.done or self._needs_turn(x, y, theta,
-                                                             3.0 if self._rolling else 1.0)
-                self._rolling = False
+                # Passed at speed (in line, or off a curve's end onto the straight run
+                # on): within the driving band of the heading error, not a turn in
+                # place.  A waypoint turning by 0.017 rad, under STRAIGHT_RAD, was
+                # passed at 0.28 m/s and the robot told to turn by that much in place
+                # swung round as it braked, into a wall 3 mm off (ipa_office_e).
+                slack = DRIVING_BAND if abs(v) > ROLLING_MPS else 1.0
+                self.turning = self.done or self._needs_turn(x, y, theta, slack)
                 continue
             break
         if self.done:
@@ -362,7 +366,7 @@ class WaypointFollower:
         error = self._heading_error(x, y, theta)
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
             self.turning = False
-        elif not self.turning and abs(error) > 3 * p.heading_tolerance_rad:
+        elif not self.turning and abs(error) > DRIVING_BAND * p.heading_tolerance_rad:
             self.turning = True
         rate = min(lim.max_turn_rate_rps,
                    math.sqrt(2 * lim.max_angular_accel_rps2 * max(abs(error) - 0.5 *
