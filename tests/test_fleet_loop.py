@@ -190,6 +190,24 @@ def test_coverage_book_repartitions_what_remains(small_world):
     assert book.blocked[cells[1]]
 
 
+def test_the_last_few_cells_go_to_the_robot_nearest_to_each(small_world):
+    """Four cells left round robot_1, the others farther off: all four are robot_1's.
+    Split into balanced regions, two robots waiting outside got them, held robot_1's
+    way out while it held their cells, and the run stalled (freiburg079)."""
+    _, world = small_world
+    grid = world.grid
+    robots = ["robot_1", "robot_2", "robot_3"]
+    book = CoverageBook(world, robots)
+    middle = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    left = [int(c) for c in grid.neighbours[middle, ::2]]
+    book.merge([c for c in range(world.n_cells) if c not in left])
+    far = np.hypot(*(grid.blocks - grid.blocks[middle]).T)
+    others = [int(c) for c in np.argsort(far)[[-1, -2]]]
+    book.partition(dict(zip(robots, [middle, *others], strict=True)))
+    assert sorted(book.cells_of("robot_1")) == sorted(left)
+    assert book.remaining("robot_2") == book.remaining("robot_3") == 0
+
+
 def test_cells_a_lost_body_walls_off_are_blocked(tmp_map):
     """A body in the mouth of a dead-end corridor: the corridor behind it is given up,
     the room in front of it is not (else the fleet would wait for it forever)."""

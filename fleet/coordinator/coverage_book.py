@@ -18,6 +18,8 @@ from scipy.sparse.csgraph import connected_components
 from decomposition import decompose
 from fleet.core.fleet_world import FleetWorld
 
+FEW_CELLS_PER_ROBOT = 2  # this few cells left a robot: each goes to its nearest robot
+
 
 @dataclass
 class CoverageBook:
@@ -77,8 +79,11 @@ class CoverageBook:
             return
         cells = distinct_cells([positions[r] for r in robots], self.world)
         blocks = grid.blocks[cells]
-        if todo.sum() < len(robots):
-            # Fewer cells than robots: each cell to its nearest robot.
+        if todo.sum() <= FEW_CELLS_PER_ROBOT * len(robots):
+            # Few cells left: each to its nearest robot.  Balanced regions of the last
+            # few gave the four cells round an idle robot to two robots waiting just
+            # outside, which held its way out while it held their cells (freiburg079,
+            # 3 robots: stalled with 4 cells left).
             for c in np.nonzero(todo)[0]:
                 d = np.hypot(*(blocks - grid.blocks[c]).T)
                 self.owner[c] = self.robots.index(robots[int(np.argmin(d))])
