@@ -190,7 +190,7 @@ def test_coverage_book_repartitions_what_remains(small_world):
     assert book.blocked[cells[1]]
 
 
-def test_the_last_few_cells_go_to_the_robot_nearest_to_each(small_world):
+def test_the_last_few_cells_beside_a_robot_are_its_own(small_world):
     """Four cells left round robot_1, the others farther off: all four are robot_1's.
     Split into balanced regions, two robots waiting outside got them, held robot_1's
     way out while it held their cells, and the run stalled (freiburg079)."""

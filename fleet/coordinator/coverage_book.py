@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 from decomposition import decompose
 from fleet.core.fleet_world import FleetWorld
 
-FEW_CELLS_PER_ROBOT = 2  # this few cells left a robot: each goes to its nearest robot
+FEW_CELLS_PER_ROBOT = 2  # this few cells left a robot: those beside a robot are its own
 
 
 @dataclass
@@ -79,11 +79,8 @@ class CoverageBook:
             return
         cells = distinct_cells([positions[r] for r in robots], self.world)
         blocks = grid.blocks[cells]
-        if todo.sum() <= FEW_CELLS_PER_ROBOT * len(robots):
-            # Few cells left: each to its nearest robot.  Balanced regions of the last
-            # few gave the four cells round an idle robot to two robots waiting just
-            # outside, which held its way out while it held their cells (freiburg079,
-            # 3 robots: stalled with 4 cells left).
+        if todo.sum() < len(robots):
+            # Fewer cells than robots: each cell to its nearest robot.
             for c in np.nonzero(todo)[0]:
                 d = np.hypot(*(blocks - grid.blocks[c]).T)
                 self.owner[c] = self.robots.index(robots[int(np.argmin(d))])
@@ -97,6 +94,14 @@ class CoverageBook:
         labels = result.lattice[grid.blocks[:, 0], grid.blocks[:, 1]]
         for i, robot in enumerate(robots):
             self.owner[labels == i] = self.robots.index(robot)
+        if todo.sum() <= FEW_CELLS_PER_ROBOT * len(robots):
+            # The last few cells beside a robot are its own: its peers may not enter a
+            # robot's edge neighbours.  Balanced regions gave the four cells round an
+            # idle robot to two robots waiting just outside, which held its way out
+            # while it held their cells (freiburg079, 3 robots: stalled, 4 cells left).
+            for robot, cell in zip(robots, cells, strict=True):
+                beside = [int(c) for c in grid.neighbours[cell, ::2] if c >= 0 and todo[c]]
+                self.owner[beside] = self.robots.index(robot)
 
     def robot_lost(self, robot: str, positions: dict[str, int],
                    body_cells: int | list[int] = -1,
