@@ -303,15 +303,29 @@ def test_a_u_turn_whose_curve_would_touch_a_wall_is_not_clear(room):
     assert uturn_points(lane, np.array([[end, 1.0], [end, 1.3], [end + 0.3, 1.3]])) is None
 
 
-def test_a_waypoint_turning_less_than_straight_is_passed_at_speed_without_a_swing(room):
-    """A completion route's vertex turning by 0.017 rad (under STRAIGHT_RAD: driven
-    through) is passed at full speed and the robot drives on along the next leg; told
-    to turn by that much in place as it passed, it swung round while braking, into a
-    wall 3 mm off (ipa_office_e)."""
-    route = np.array([[0.5, 1.0], [2.2, 1.029], [3.3, 1.029]])
-    assert 0.01 < turn_angles(route)[1] < STRAIGHT_RAD
+@pytest.mark.parametrize("first", [0, 1])
+@pytest.mark.parametrize("shift_m", [0.0, 0.004, 0.008, 0.012])
+def test_a_waypoint_turning_less_than_straight_is_passed_without_a_swing(room, first,
+                                                                         shift_m):
+    """A completion route's vertex turning by 0.017 rad (under STRAIGHT_RAD), reached
+    within 3 mm, wherever the ticks fall: an inner one is driven through at full speed,
+    the route's first (``first`` = 0) is a stop; the robot keeps to the route.  Driven
+    through, the first was overshot, not within its 3 mm, and the robot turned back to
+    it while braking, into a wall 3 mm off (ipa_office_e); an inner one passed at
+    speed had the robot told to turn by 0.017 rad in place, with the same swing."""
+    rise = (1.2 + shift_m) * math.tan(0.017)
+    route = np.array([[0.5, 1.0], [1.0, 1.0], [2.2 + shift_m, 1.0 + rise], [3.3, 1.0 + rise]])
+    route = route[1 - first:]
+    assert 0.01 < turn_angles(route)[-2] < STRAIGHT_RAD
     rows = drive(room, route, (), tolerance_m=0.003)
     x, v = rows[:, 1], rows[:, 4]
     around = (x > 2.0) & (x < 2.5)
-    assert v[around].min() > 0.29
+    if first == 1:
+        assert v[around].min() > 0.29
+    else:
+        assert v[np.argmin(np.hypot(*(rows[:, 1:3] - route[1]).T))] < 0.05  # a stop
     assert deviation(rows[:, 1:3], route).max() < 0.003
+    assert (np.diff(x) >= -1e-9).all()  # never back
+    # No turning while driving on (the swing: a turn in place asked at speed).
+    rate = np.abs(np.diff(rows[:, 3])) / np.diff(rows[:, 0])
+    assert rate[v[1:] > 0.1].max() < 0.2

@@ -283,8 +283,13 @@ class WaypointFollower:
             if length < 1e-9:
                 continue
             # Against the run's heading (not segment by segment): small turns do not
-            # add up to a drift the robot would drive through.
-            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > p.straight_rad:
+            # add up to a drift the robot would drive through.  The route's first
+            # waypoint is passed only with the way on within the heading tolerance
+            # (``_passed``): else it is a stop.  Driven at full speed towards one whose
+            # way on turned by 0.017 rad, the robot went past it, not within its 3 mm,
+            # turned back to it while braking, and swung into a wall (ipa_office_e).
+            bend = p.heading_tolerance_rad if k == 0 else p.straight_rad
+            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > bend:
                 break  # a stop
             s += length
             if s > reach:
