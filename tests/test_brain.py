@@ -59,18 +59,22 @@ def test_no_robot_heads_into_a_place_a_peer_with_priority_claims(world):
     assert lower.target == claimed
 
 
-def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
-    """The brain answers only the base's events; every route it hands out ends on the
-    anchor of the cell it heads for, and the cell counts as covered when it is done."""
-    occ, world = world
-    grid = world.grid
-    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
+def alone_on_open_floor(occ, world) -> tuple[AgentBrain, Simulator, object, RobotBase]:
+    """(brain, simulator, robot state, base) of one robot given the whole floor, standing
+    on its most open cell (all four edge neighbours free)."""
+    start = int(np.argmax((world.grid.neighbours[:, ::2] >= 0).all(axis=1)))
     x0, y0 = world.anchor_xy(start)
     brain = AgentBrain(world, "robot_1", rank=0)
     brain.assign(list(range(world.n_cells)), 1)
     sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
-    st = sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"]
-    base = RobotBase(BaseParams())
+    return brain, sim, sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"], RobotBase(BaseParams())
+
+
+def test_a_brain_and_its_base_cover_cells_one_route_at_a_time(world):
+    """The brain answers only the base's events; every route it hands out ends on the
+    anchor of the cell it heads for, and the cell counts as covered when it is done."""
+    occ, world = world
+    brain, sim, st, base = alone_on_open_floor(occ, world)
     covered, events, stops = [], 0, 0
     for tick in range(3000):
         command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
@@ -101,14 +105,7 @@ def cover_alone(occ, world, ticks: int, flow: bool) -> tuple[list[int], list[int
     """(cells covered in order, the tick of each, ticks driven as a curve) of one brain
     and its base on the floor, from its most open cell; ``flow``: the routes' marks
     reach the base (else every turn is a stop and a turn in place)."""
-    grid = world.grid
-    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
-    x0, y0 = world.anchor_xy(start)
-    brain = AgentBrain(world, "robot_1", rank=0)
-    brain.assign(list(range(world.n_cells)), 1)
-    sim = Simulator(occ, {"robot_1": SimRobot()}, SimConfig())
-    st = sim.reset(0, {"robot_1": (x0, y0, 0.0)})["robot_1"]
-    base = RobotBase(BaseParams())
+    brain, sim, st, base = alone_on_open_floor(occ, world)
     covered, when, curving, events = [], [], 0, 0
     for tick in range(ticks):
         command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,

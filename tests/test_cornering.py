@@ -49,6 +49,14 @@ def arc(n: int, turn: float, step_m: float, start=(1.0, 1.0)) -> np.ndarray:
     return np.array(pts)
 
 
+def recorded_control(rows: list, base: RobotBase, tick: int, st) -> tuple:
+    """The base's (command, event) for the robot state ``st``, with the row (t, x, y,
+    theta, v, on a curve) of that state appended to ``rows``."""
+    rows.append((st.t, st.x, st.y, st.theta, st.v,
+                 base.follower is not None and base.follower.on_curve))
+    return base.control(tick, st.x, st.y, st.theta, st.v, st.omega, st.collisions, st.nearest)
+
+
 def drive(room, route: np.ndarray, flow: tuple[int, ...], tolerance_m: float = 0.0):
     """Rows (t, x, y, theta, v, on a curve) of one robot base driving ``route`` from its
     start."""
@@ -59,11 +67,7 @@ def drive(room, route: np.ndarray, flow: tuple[int, ...], tolerance_m: float = 0
     base.follow(1, route[1:], 0, flow=tuple(k - 1 for k in flow), tolerance_m=tolerance_m)
     rows = []
     for tick in range(20_000):
-        st = states["a"]
-        rows.append((st.t, st.x, st.y, st.theta, st.v,
-                     base.follower is not None and base.follower.on_curve))
-        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
-                                     st.collisions, st.nearest)
+        command, kind = recorded_control(rows, base, tick, states["a"])
         if kind is not None:
             assert kind == EventKind.DONE
             break
@@ -224,14 +228,11 @@ def drive_lanes(room, lane: np.ndarray, turn: np.ndarray, on: np.ndarray, flow: 
     base.follow(1, lane, 0, lookahead_m=at_m)
     rows, extensions = [], [(turn, flow, 0.15), (on, (), 0.0)]
     for tick in range(20_000):
-        st = states["a"]
-        rows.append((st.t, st.x, st.y, st.theta, st.v,
-                     base.follower is not None and base.follower.on_curve))
-        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
-                                     st.collisions, st.nearest)
+        command, kind = recorded_control(rows, base, tick, states["a"])
         if kind == EventKind.NEAR_END and extensions:
             points, marks, ahead = extensions.pop(0)
             base.follow(2, points, tick, append=True, lookahead_m=ahead, flow=marks)
+            st = states["a"]
             command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
                                          st.collisions, st.nearest)
         if kind == EventKind.DONE:
