@@ -180,6 +180,7 @@ class AgentBrain:
         self.mode = Mode.STARTING
         self.early = False  # the robot has arrived, for planning, at the route it drives out
         self.extension_seq: int | None = None  # the event whose answer appended a move
+        self.route_seq = -1  # the event whose answer last handed the base waypoints
         # The cell whose one-waypoint move was appended to the route, straight on from
         # the anchor before it: the way into a lane's end that a U-turn is checked from.
         self.appended_to = -1
@@ -622,7 +623,15 @@ class AgentBrain:
     def decide(self, event: EventKind, tick: int, x: float, y: float, seq: int = 0,
                route_id: int = -1) -> Decision:
         """The answer to event ``seq`` of the robot base at simulator tick ``tick``, the
-        robot standing at (x, y) [m]; ``route_id``: the route the event is about."""
+        robot standing at (x, y) [m]; ``route_id``: the route the event is about (the
+        event whose answer gave it; -1: not known)."""
+        decision = self._decide(event, tick, x, y, seq, route_id)
+        if len(decision.waypoints):
+            self.route_seq = seq
+        return decision
+
+    def _decide(self, event: EventKind, tick: int, x: float, y: float, seq: int,
+                route_id: int) -> Decision:
         elapsed = max(tick - self.last_tick, 0)
         self.last_tick = tick
         self.avoid = {c: t - elapsed for c, t in self.avoid.items() if t > elapsed}
@@ -630,7 +639,15 @@ class AgentBrain:
         if self.mode == Mode.WAITING:
             self.waited += elapsed
         newly: list[int] = []
+        # In a paced run answers and events cross: an event about a route older than
+        # the one last handed out says nothing of the cell that one drives to.  Taken
+        # for it, a robot 0.3 m short of a cell "arrived" there and then at the next,
+        # whose claim the fleet refused 0.54 m off: it alone counted the cell covered,
+        # and the run stalled with 1 cell left (a coordinator restart at 40x).
+        stale = route_id >= 0 and self.route_seq >= 0 and route_id != self.route_seq
         if event == EventKind.NEAR_END:
+            if stale:
+                return Decision(np.zeros((0, 2)), 0, [], append=True)
             return self._near_end(x, y, seq)
         extension_seq, self.extension_seq = self.extension_seq, None
         self.appended_to = -1
@@ -653,6 +670,13 @@ class AgentBrain:
                 # The extension came after the robot had stopped (a paced run): it stands
                 # at the cell it arrived at early; plan on from there.
                 self.target, self.route = -1, []
+            elif stale and self.target >= 0:
+                # An older route's end: the robot stands there, not at the target.
+                self.early = False
+                self.target, self.route = -1, []
+                here = self.world.cell_of(x, y)
+                if here >= 0:
+                    self.state.cell = here
             elif self.early:
                 self.early = False
             elif self.target >= 0:

@@ -140,6 +140,32 @@ def test_a_brain_plans_a_lanes_u_turn_that_its_base_drives_as_one_curve(world):
     assert when[69] < plain_when[69] - 60, (when[69], plain_when[69])
 
 
+def test_events_about_an_older_route_are_not_taken_for_the_latest(world):
+    """Answers and events cross in a paced run: the base reports NEAR_END and DONE of
+    the route it has while the brain has already extended it.  Neither may count the
+    cell the extension drives to: every claim stays within reach of where the robot
+    stands, and the brain plans on from the cell the robot stands on."""
+    occ, world = world
+    brain, _, st, _ = alone_on_open_floor(occ, world)
+    first = brain.decide(EventKind.WAKE, 0, st.x, st.y, 1)
+    a = brain.target
+    ax, ay = world.anchor_xy(a)
+    # Near the end of route 1, the brain appends the move on to the next cell.
+    extended = brain.decide(EventKind.NEAR_END, 10, ax - 0.1 * (ax - st.x), ay, 2, 1)
+    b = brain.target
+    assert len(first.waypoints) and len(extended.waypoints) and b not in (a, -1)
+    # The base never got that extension: it reports its route 1 again, standing at a.
+    stale_near = brain.decide(EventKind.NEAR_END, 12, ax, ay, 3, 1)
+    assert stale_near.covered == [] and brain.target == b
+    done = brain.decide(EventKind.DONE, 14, ax, ay, 4, 1)
+    assert b not in done.covered and world.claims_near(done.covered, (ax, ay))
+    assert brain.state.cell == a and len(done.waypoints)  # planned on from a
+    # The new route is route 4: its own NEAR_END counts the cell it drives to.
+    c = brain.target
+    cx, cy = world.anchor_xy(c)
+    assert c in brain.decide(EventKind.NEAR_END, 20, cx, cy, 5, 4).covered
+
+
 def test_a_lost_body_blocks_every_anchor_within_two_radii_of_it(world):
     _, world = world
     book = CoverageBook(world, ["robot_1", "robot_2"])
