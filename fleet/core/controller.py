@@ -152,11 +152,9 @@ class WaypointFollower:
             self._uturn_at = (base - 1, len(self._xy) - 1)
         run = self._run
         if run is not None and run.last == base - 1 and 0 not in flow and len(points):
-            straight = self._straight_from(run.last)
-            if straight > 0:
-                lim = self.params.limits
-                end = min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 * straight))
-                run.curve = with_end_speed(run.curve, lim, run.entered_mps, end)
+            end = self._exit_mps(run.last)
+            if end > 0:
+                run.curve = with_end_speed(run.curve, self.params.limits, run.entered_mps, end)
 
     @property
     def done(self) -> bool:
@@ -194,6 +192,13 @@ class WaypointFollower:
             total += math.hypot(dx, dy)
         return total
 
+    def _exit_mps(self, k: int) -> float:
+        """The speed [m/s] a curve may end at on waypoint k: what the straight run on
+        from there allows, braking to its end (0 where the route turns there or ends)."""
+        lim = self.params.limits
+        return min(lim.max_speed_mps,
+                   math.sqrt(2 * lim.max_accel_mps2 * self._straight_from(k)))
+
     def _enter_uturn(self, x: float, y: float, v: float) -> None:
         """Onto the U-turn's curve from the straight run towards the lane's end, if the
         robot is on that run and no faster than the curve allows where it is; else the
@@ -208,9 +213,7 @@ class WaypointFollower:
         if pts is None:
             return
         lim = self.params.limits
-        straight = self._straight_from(last)
-        end = min(lim.max_speed_mps, math.sqrt(2 * lim.max_accel_mps2 * straight))
-        curve = uturn_curve(pts, lim, end)
+        curve = uturn_curve(pts, lim, self._exit_mps(last))
         # Where the curve passes each of the route's waypoints, the lane's end among
         # them (not a point of the curve where the turn reaches past it).
         at = [0.0]
