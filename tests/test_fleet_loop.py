@@ -302,6 +302,41 @@ def test_claims_lie_within_reach_of_the_claimer(small_world):
     assert not world.claims_near([-1], (x, y))
 
 
+def test_a_claim_sent_again_after_a_cut_link_is_checked_where_its_robot_was_then(
+        small_world):
+    """robot_1 stood at cell a for 60 s, then at cell b for 60 s (1,200 rows, more than
+    RECENT_ROWS); its agent, cut off meanwhile, sends the claim of cell a it made at tick
+    100: taken, as the robot stood there then; a claim at tick 100 from a cell it never
+    came near is refused, as is one naming cell a at a tick still to come (what is
+    checked then is where the robot is now: b)."""
+    _, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    policy = CoordinatorPolicy(world, sorted(starts), starts)
+    xy = world.anchors_xy
+    a = 0
+    b, never = (int(c) for c in np.argsort(np.hypot(*(xy - xy[a]).T))[[-1, world.n_cells // 2]])
+    assert min(np.hypot(*(world.anchor_xy(a) - world.anchor_xy(b))),
+               np.hypot(*(world.anchor_xy(never) - world.anchor_xy(b))),
+               np.hypot(*(world.anchor_xy(never) - world.anchor_xy(a)))) > 1.0
+    for k in range(1, 61):  # 20 rows a batch, one a tick from tick 0
+        x, y = world.anchor_xy(a if k <= 30 else b)
+        rows = {"robot_1": [[0.05 * t, x, y, 0.0] for t in range(20 * (k - 1), 20 * k)]}
+        policy.on_batch(TrajectoryMsg(tick=20 * k, rows=rows))
+
+    def claim(seq: int, tick: int, cell: int) -> IntentMsg:
+        x, y = world.anchor_xy(cell)
+        return IntentMsg(robot="robot_1", seq=seq, tick=tick, cell=cell, x=float(x),
+                         y=float(y), covered=[cell])
+
+    assert not policy.book.covered[a]
+    for msg in (claim(1, 100, a), claim(2, 100, never), claim(3, 10**6, a)):
+        policy.on_intent(msg)
+    policy.on_batch(TrajectoryMsg(tick=1220, rows={"robot_1": [[61.0, *world.anchor_xy(b),
+                                                                0.0]]}))
+    assert policy.book.covered[a] and not policy.book.covered[never]
+    assert policy.refused["robot_1"] == 2
+
+
 def policy_with_robot_2_lost(world) -> tuple[CoordinatorPolicy, dict, dict, AckMsg]:
     """A 3-robot policy whose robots stand at their starts, robot_2 lost at tick 20:
     (policy, starts, the rows of each batch, the loss's ack)."""

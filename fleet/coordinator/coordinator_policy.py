@@ -18,7 +18,9 @@ for each batch as an ``AckMsg``:
 
 Intents are taken with the batch they come with, after its rows: an intent whose
 robot was nowhere near where it says it stands (farther than POSE_REACH_M from every
-row of its last RECENT_ROWS), or which claims cells it cannot have covered from there
+row of its last RECENT_ROWS, and of the RECENT_ROWS up to the intent's tick: an intent
+sent again after a cut link names where its robot was then), or which claims cells it
+cannot have covered from there
 (``FleetWorld.claims_near``), is refused whole and logged; a forged message cannot mark
 the floor clean.
 """
@@ -88,10 +90,14 @@ class CoordinatorPolicy:
     def plausible(self, msg: IntentMsg) -> bool:
         """The intent's robot stood near where the intent says, and its claims lie
         within reach of there."""
-        rows = self.rows[msg.robot][-RECENT_ROWS:]
-        # Newest first: an honest intent names about where its robot is now.
+        rows = self.rows[msg.robot]
+        # Newest first: an honest intent names about where its robot is now, or (sent
+        # again after a cut link) where it was at its tick; a simulator's rows come one
+        # a tick from tick 0 (a resumed coordinator replays them all).
+        then = min(msg.tick + 1, len(rows))
         near = any(math.hypot(row[1] - msg.x, row[2] - msg.y) <= POSE_REACH_M
-                   for row in reversed(rows))
+                   for window in (rows[-RECENT_ROWS:], rows[max(then - RECENT_ROWS, 0):then])
+                   for row in reversed(window))
         return near and self.world.claims_near(msg.covered, (msg.x, msg.y))
 
     def _take_intents(self) -> None:
