@@ -531,6 +531,19 @@ def session_config(mode: str, listen: list[str] | None = None,
     return conf
 
 
+def open_listener(listen: list[str], what: str):
+    """A router session listening on ``listen`` for ``what``; ValueError with one line
+    when it cannot (an endpoint in use, an address this host does not have)."""
+    import zenoh
+
+    for endpoint in listen:
+        check_endpoint(endpoint)
+    try:
+        return zenoh.open(session_config("router", listen=listen))
+    except zenoh.ZError as exc:
+        raise ValueError(f"cannot listen for {what} on {', '.join(listen)}: {exc}") from None
+
+
 def open_client(connect: list[str], stop: threading.Event, log, what: str = "the coordinator",
                 tls: Tls | None = None):
     """A client session to the router at ``connect``, tried again every second (saying

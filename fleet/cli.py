@@ -329,6 +329,10 @@ def sim(
         help="Only the robots, as ROS 2 robots (odom, scan, cmd_vel), paced: a stand-in "
              "for real robots, followed by `fleet track`.")] = False,
     tls: TlsOption = None,
+    body_listen: Annotated[str | None, typer.Option(
+        help="Also listen here for agents started with --body: the link inside each "
+             "robot, between its agent and its base (plain TCP).", metavar="ENDPOINT")]
+        = None,
 ) -> None:
     """Run the simulator process: robot states on the sim clock, commands in."""
     import msgspec
@@ -343,11 +347,18 @@ def sim(
         scenario = msgspec.structs.replace(scenario, ros2=Ros2Settings())
     if tls is not None and (robots_only or scenario.ros2 is not None):
         fail(TLS_NOT_ROS)
+    if body_listen is not None:
+        guarded(lambda: bus.check_endpoint(body_listen))
+        if tls is not None or robots_only or scenario.ros2 is not None:
+            fail("--body-listen is the plain-TCP link inside simulated robots on the fleet's "
+                 "keys: not with --tls, --ros2 or --robots-only")
     identity = _identity(tls, "sim")
     stop = _stop_on_signals()
     if robots_only:
         raise typer.Exit(guarded(lambda: run_ros_robots(scenario, [connect], stop)))
-    raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop, tls=identity)))
+    raise typer.Exit(guarded(lambda: run_sim(scenario, [connect], stop, tls=identity,
+                                             body_listen=[body_listen] if body_listen
+                                             else None)))
 
 
 @app.command()

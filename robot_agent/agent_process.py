@@ -1,7 +1,8 @@
 """The robot agent process: an ``AgentBrain`` wired to the bus.
 
-Recipe: (1) lay the world from the scenario (2) subscribe: its base's events, peers'
-intents, the coordinator's acks, the end (3) wait for the coordinator's ready token,
+Recipe: (1) lay the world from the scenario (2) subscribe: its base's events (on the
+body link when it has one: see ``run_agent``), peers' intents, the coordinator's acks,
+the end (3) wait for the coordinator's ready token,
 fetch the region and the coverage so far, declare its liveliness token (4) answer each
 event: wait for the peer intents and acks the event counts (``seen``, ``acked``; see
 ``fleet.bus``), apply them and nothing newer, decide, publish the route, then the intent
@@ -42,6 +43,38 @@ log = logging.getLogger("robot_agent")
 RESEND_INTENTS = 256
 
 
+class SentIntents:
+    """The intents this agent sent, kept to send again when the coordinator is back: the
+    last RESEND_INTENTS before it went away (in flight when a restarted router died, or
+    sent within the lease of a cut link), and every one while it was away (a robot cut
+    off from the fleet that swept on by its body link)."""
+
+    def __init__(self, keep: int = RESEND_INTENTS) -> None:
+        self.keep = keep
+        self.lock = threading.Lock()
+        self.items: collections.deque[bytes] = collections.deque()
+        self.away = False
+
+    def add(self, payload: bytes) -> None:
+        with self.lock:
+            self.items.append(payload)
+            while not self.away and len(self.items) > self.keep:
+                self.items.popleft()
+
+    def went_away(self) -> None:
+        with self.lock:
+            self.away = True
+
+    def back(self) -> list[bytes]:
+        """What to send again now; from now on only the recent ones are kept."""
+        with self.lock:
+            out = list(self.items)
+            self.away = False
+            while len(self.items) > self.keep:
+                self.items.popleft()
+            return out
+
+
 class Inbox:
     """Peer intents and acks held until an event counts them, in the order the loop
     made them: everything of tick j before the events of tick j (acks of tick j come
@@ -64,6 +97,14 @@ class Inbox:
         # Peers whose tokens are gone: what they did not send will not come (one killed
         # between its route and its intent), so no event waits for it.
         self.gone: set[str] = set()
+        # Cut off from the coordinator (the router) with the base still there (a body
+        # link): nothing an event counts will come; what comes later is taken then.
+        self.cut_off = False
+
+    def fleet_there(self, there: bool) -> None:
+        with self.lock:
+            self.cut_off = not there
+            self.lock.notify_all()
 
     def peer_alive(self, robot: str, there: bool) -> None:
         with self.lock:
@@ -96,10 +137,10 @@ class Inbox:
             self.last_ack = max(self.last_ack, event.acked)
 
     def ready(self, event: bus.EventMsg) -> bool:
-        """Everything ``event`` counts has been heard."""
-        return self.last_ack >= event.acked and all(
+        """Everything ``event`` counts has been heard (or cannot come)."""
+        return self.cut_off or (self.last_ack >= event.acked and all(
             self.heard.get(r, 0) >= n or r in self.gone for r, n in event.seen.items()
-            if r != self.brain.robot)
+            if r != self.brain.robot))
 
     def apply_until(self, event: bus.EventMsg, stop: threading.Event) -> None:
         """Wait for what ``event`` counts, then apply it (and nothing newer).  An event
@@ -147,14 +188,19 @@ class Inbox:
 
 def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
               stop: threading.Event, ros: RosRobot | None = None,
-              tls: bus.Tls | None = None) -> int:
+              tls: bus.Tls | None = None, body: list[str] | None = None) -> int:
     """Plan and drive ``robot`` until the run is over; ``ros``: the robot is a ROS 2
     robot, driven from this process (``robot_agent.ros_driver``) instead of by a base
     on the event and route keys; ``tls``: the robot's certificate (a fleet on mutual
-    TLS)."""
+    TLS); ``body``: the endpoints of the simulator's body link (``fleet sim
+    --body-listen``), where this agent takes its events and sends its routes, as on a
+    real robot whose base is inside it: cut off from the fleet, it sweeps on from what
+    it knew and sends its claims when the fleet is back."""
     f = scenario.fleet
     if robot not in scenario.robots:
         raise ValueError(f"robot {robot!r} is not in the scenario ({', '.join(scenario.robots)})")
+    if body and ros is not None:
+        raise ValueError("a ROS 2 robot's base runs in its agent: it takes no body link")
     occ = load_map(scenario.map)  # (1)
     first = scenario.start(scenario.robot_ids[0])
     world = build_world(occ, scenario.robot, (first[0], first[1]))
@@ -166,12 +212,19 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
     session = bus.open_client(connect, stop, log, tls=tls)
     if session is None:
         return 130  # stopped before the coordinator was there
-    with session:
-        route_pub = bus.publisher(session, bus.robot_key(f, robot, "route"))
+    base_link = session
+    if body:
+        base_link = bus.open_client(body, stop, log, what="the robot's body link")
+        if base_link is None:
+            session.close()
+            return 130
+    with session, base_link if body else contextlib.nullcontext():
+        route_pub = bus.publisher(base_link, bus.robot_key(f, robot, "route"))
         intent_pub = bus.publisher(session, bus.robot_key(f, robot, "intent"))
 
         work = threading.Lock()  # one decision at a time, in the order events came
-        recent: collections.deque[bytes] = collections.deque(maxlen=RESEND_INTENTS)
+        recent = SentIntents()
+        refresh = threading.Event()  # back from a cut: fetch region and coverage
         stats = {"spent": 0.0, "turnaround": 0.0, "answered": 0, "queued": 0, "waited": 0,
                  "gave_up": 0}
 
@@ -188,7 +241,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             intent, route = respond(brain, event)
             stats["spent"] += time.perf_counter() - t0
             payload = intent.encode()
-            recent.append(payload)
+            recent.add(payload)
             with contextlib.suppress(zenoh.ZError):  # the session closes: the run is over
                 route_pub.put(route.encode())
                 intent_pub.put(payload)
@@ -240,7 +293,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 inbox.apply_until(event, stop)  # no barrier: everything heard so far
                 intent, route = respond(brain, event)
                 payload = intent.encode()
-                recent.append(payload)
+                recent.add(payload)
                 with contextlib.suppress(zenoh.ZError):
                     intent_pub.put(payload)
                 return route
@@ -249,19 +302,29 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         def on_coordinator(sample) -> None:
             """The coordinator's token: when it comes back after being away (restarted
-            from its journal), send the recent intents again."""
+            from its journal, or a cut link healed), send the recent intents again (and
+            every one since it went away); with a body link, what the acks said while
+            it was away is fetched."""
             if sample.kind != zenoh.SampleKind.PUT:
                 coordinator["away"] = coordinator["there"]
+                recent.went_away()
+                if body:
+                    log.warning("%s: cut off from the coordinator; sweeping on from what "
+                                "it knew", robot)
+                    inbox.fleet_there(False)
                 return
             coordinator["there"] = True
             if coordinator["away"]:
                 coordinator["away"] = False
-                again = list(recent)
+                again = recent.back()
                 log.info("%s: the coordinator is back; sending %d recent intents again",
                          robot, len(again))
                 with contextlib.suppress(zenoh.ZError):
                     for payload in again:
                         intent_pub.put(payload)
+                if body:
+                    inbox.fleet_there(True)
+                    refresh.set()
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
@@ -292,7 +355,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                                 radius_m=scenario.robot_radius_m)
             driver = RosDriver(session, robot, ros, occ, params, decide, stop)
         subs = [  # (2)
-            session.declare_subscriber(bus.robot_key(f, robot, "event"), on_event),
+            base_link.declare_subscriber(bus.robot_key(f, robot, "event"), on_event),
             session.declare_subscriber(bus.key(f, "robot", "*", "intent"), on_intent),
             session.declare_subscriber(bus.key(f, "sim", "ack"), on_ack),
             session.declare_subscriber(bus.key(f, "done"), on_done),
@@ -306,13 +369,19 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             return 2
         fetch_assignment()
         fetch_coverage()
-        token = session.liveliness().declare_token(bus.alive_key(f, "agent", robot))
+        tokens = [link.liveliness().declare_token(bus.alive_key(f, "agent", robot))
+                  for link in ((session, base_link) if body else (session,))]
         log.info("%s ready (%d cells)", robot, int(brain.mine.sum()))
         if driver is not None:
             log.info("%s: ROS 2 robot at %s (%s keys, domain %d)", robot, ros.namespace,
                      ros.settings.keys, ros.settings.domain)
             driver.start()
         while not stop.is_set():
+            if refresh.is_set():
+                refresh.clear()
+                with work:
+                    fetch_assignment()
+                    fetch_coverage()
             try:
                 heard_at, event = events.get(timeout=0.1)
             except queue.Empty:
@@ -322,7 +391,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                 stats["queued"] -= 1
         if driver is not None:
             driver.close()
-        token.undeclare()
+        for token in tokens:
+            token.undeclare()
         for s in subs:
             s.undeclare()
     return 0

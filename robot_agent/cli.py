@@ -68,6 +68,10 @@ def run(
     tls: Annotated[Path | None, typer.Option(
         help="A fleet on mutual TLS: the directory of its certificates (`fleet certs`); "
              "the agent shows <id>.pem.", metavar="DIR")] = None,
+    body: Annotated[str | None, typer.Option(
+        help="Zenoh endpoint of the simulator's body link (`fleet sim --body-listen`): "
+             "events and routes go there, as inside a real robot, so the robot sweeps on "
+             "when the link to the coordinator is cut.", metavar="ENDPOINT")] = None,
 ) -> None:
     """Run this robot's agent on the bus: plan its region, drive it, report coverage."""
     import logging
@@ -82,6 +86,11 @@ def run(
     sys.setswitchinterval(bus.GIL_SWITCH_S)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     guarded(lambda: bus.check_endpoint(connect))
+    if body is not None:
+        guarded(lambda: bus.check_endpoint(body))
+        if tls is not None or robot == RobotKind.ROS2:
+            fail("--body is the plain-TCP link inside a simulated robot: not with --tls, and a "
+                 "ROS 2 robot's base runs in its agent")
     scenario = guarded(lambda: load_fleet_scenario(scenario_path))
     identity = None
     if tls is not None:
@@ -98,7 +107,7 @@ def run(
         signal.signal(sig, lambda *_: stop.set())
     bus.exit_with_parent()
     raise typer.Exit(guarded(lambda: run_agent(scenario, robot_id, [connect], stop, ros,
-                                               identity)))
+                                               identity, [body] if body else None)))
 
 
 def ros_robot(scenario, robot_id: str, namespace: str | None, keys: RosKeys | None,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from conftest import BUNDLED_MAP, SMALL_MAP, room, write_map
 from PIL import Image
 from typer.testing import CliRunner
 
+from fleet import bus
 from fleet.cli import app
 from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.floor import prepare_floor
@@ -151,6 +153,17 @@ def test_bad_endpoints_are_one_line_errors(tmp_path):
     assert_one_line_error(proc, "'garbage' is not a zenoh endpoint")
     assert_one_line_error(cli("sim", "--scenario", str(scenario), "--connect", "x"),
                           "'x' is not a zenoh endpoint")
+    assert_one_line_error(cli("run", "--scenario", str(scenario), "--id", "robot_1", "--body",
+                              "y", module="robot_agent.cli"), "'y' is not a zenoh endpoint")
+    assert_one_line_error(cli("run", "--scenario", str(scenario), "--id", "robot_1", "--body",
+                              "tcp/127.0.0.1:1", "--robot", "ros2", module="robot_agent.cli"),
+                          "--body is the plain-TCP link inside a simulated robot")
+    assert_one_line_error(cli("sim", "--scenario", str(scenario), "--body-listen", "z"),
+                          "'z' is not a zenoh endpoint")
+    taken = f"tcp/127.0.0.1:{bus.free_port()}"
+    with socket.create_server(("127.0.0.1", int(taken.rsplit(":", 1)[1]))):
+        assert_one_line_error(cli("sim", "--scenario", str(scenario), "--body-listen", taken),
+                              "cannot listen for the robots' body link on " + taken)
 
 
 def test_a_resume_without_a_readable_journal_is_a_one_line_error(tmp_path):

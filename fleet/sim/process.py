@@ -10,6 +10,7 @@ coordinator on the trajectory key, publishing each robot's state once per sim se
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
@@ -46,10 +47,16 @@ OVERDUE_S = 5.0  # paced: a question unanswered this long (wall s) was lost; ask
 
 
 class AgentsOnBus:
-    """The agents behind the simulator's event and route keys (an AgentPort)."""
+    """The agents behind the simulator's event and route keys (an AgentPort).
+
+    ``body``: a second session, the robots' body link (``fleet sim --body-listen``):
+    an agent connected to it as well (``robot-agent run --body``) takes its events and
+    sends its routes there, as an agent on a real robot talks to its base inside the
+    robot, and it counts as there while its token is on either session.  A robot cut
+    off from the fleet's network thus keeps its base and sweeps on (issue 13)."""
 
     def __init__(self, session, fleet: str, robots: list[str], stop: threading.Event,
-                 reply_timeout_s: float, settled=lambda: True) -> None:
+                 reply_timeout_s: float, settled=lambda: True, body=None) -> None:
         self.ctx = bus.FleetContext(frozenset(robots))
         self.lock = threading.Condition()
         self.stop = stop
@@ -57,17 +64,23 @@ class AgentsOnBus:
         self.gone_at: dict[str, float] = {}  # when each agent's token went (monotonic s)
         self.asked: dict[str, tuple[int, float]] = {}  # open question: (seq, when asked)
         self.reply_timeout_s = reply_timeout_s
-        self.alive: set[str] = set()
+        sessions = [session] if body is None else [session, body]
+        self.tokens: list[set[str]] = [set() for _ in sessions]  # agents' tokens, per session
+        self.alive: set[str] = set()  # a token on any session
         self.joined: set[str] = set()
         self.reported: set[str] = set()
         self.routes: dict[str, deque[bus.RouteMsg]] = {r: deque() for r in robots}
         self.waited_s = 0.0  # wall time spent waiting for answers
-        self.pubs = {r: bus.publisher(session, bus.robot_key(fleet, r, "event")) for r in robots}
-        self.subs = [
-            session.declare_subscriber(bus.key(fleet, "robot", "*", "route"), self._on_route),
-            session.liveliness().declare_subscriber(bus.key(fleet, "alive", "agent", "*"),
-                                                    self._on_alive, history=True),
-        ]
+        self.pubs = {r: [bus.publisher(s, bus.robot_key(fleet, r, "event")) for s in sessions]
+                     for r in robots}
+        self.subs = []
+        for i, s in enumerate(sessions):
+            self.subs += [
+                s.declare_subscriber(bus.key(fleet, "robot", "*", "route"), self._on_route),
+                s.liveliness().declare_subscriber(bus.key(fleet, "alive", "agent", "*"),
+                                                  lambda sample, i=i: self._on_alive(sample, i),
+                                                  history=True),
+            ]
 
     def _on_route(self, sample) -> None:
         msg = bus.decode_sample(sample, bus.RouteMsg, log, self.ctx)  # the fleet's, on its key
@@ -79,7 +92,7 @@ class AgentsOnBus:
                 del self.asked[msg.robot]
             self.lock.notify_all()
 
-    def _on_alive(self, sample) -> None:
+    def _on_alive(self, sample, session: int = 0) -> None:
         try:
             r = bus.robot_of(str(sample.key_expr))
         except bus.MessageError:
@@ -87,7 +100,10 @@ class AgentsOnBus:
         with self.lock:
             if r not in self.routes:
                 return
-            if sample.kind == zenoh.SampleKind.PUT:
+            tokens = self.tokens[session]
+            (tokens.add if sample.kind == zenoh.SampleKind.PUT else tokens.discard)(r)
+            there = any(r in t for t in self.tokens)
+            if there:
                 if r not in self.alive and r in self.asked:
                     # Back (a router that came back, a link that healed): a question
                     # asked before is lost, or its answer is; ask again now rather than
@@ -95,7 +111,7 @@ class AgentsOnBus:
                     self.asked[r] = (self.asked[r][0], -math.inf)
                 self.alive.add(r)
                 self.joined.add(r)
-            else:
+            elif r in self.alive:
                 self.alive.discard(r)
                 self.gone_at[r] = time.monotonic()
             self.lock.notify_all()
@@ -110,7 +126,9 @@ class AgentsOnBus:
     def ask(self, event: bus.EventMsg) -> None:
         with self.lock:
             self.asked[event.robot] = (event.seq, time.monotonic())
-        self.pubs[event.robot].put(event.encode())
+        payload = event.encode()
+        for pub in self.pubs[event.robot]:
+            pub.put(payload)
 
     def overdue(self) -> list[str]:
         now = time.monotonic()
@@ -271,9 +289,11 @@ def contact_summary(collisions) -> str:
 
 
 def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
-            reply_timeout_s: float = REPLY_TIMEOUT_S, tls: bus.Tls | None = None) -> int:
+            reply_timeout_s: float = REPLY_TIMEOUT_S, tls: bus.Tls | None = None,
+            body_listen: list[str] | None = None) -> int:
     """Simulate the fleet's robots on the bus until the coordinator ends the run;
-    ``tls``: the simulator's certificate (a fleet on mutual TLS)."""
+    ``tls``: the simulator's certificate (a fleet on mutual TLS); ``body_listen``: the
+    endpoints of the robots' body link (see ``AgentsOnBus``)."""
     f = scenario.fleet
     occ = load_map(scenario.map)  # (1)
     robots = scenario.robot_ids
@@ -284,13 +304,19 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
     sim = Simulator(occ, {r: SimRobot(scenario.robot_radius_m) for r in robots}, config)
     starts = {r: scenario.start(r) for r in robots}
     stepper = FleetStepper(sim, starts, scenario.seed, counts_answers=ros2 is None)
+    body = None
+    if body_listen:  # first: an endpoint in use is said before anything waits
+        body = bus.open_listener(body_listen, "the robots' body link")
+        log.info("the robots' body link listens on %s", ", ".join(body_listen))
     session = bus.open_client(connect, stop, log, tls=tls)
     if session is None:
+        if body is not None:
+            body.close()
         return 130  # stopped before the coordinator was there
-    with session:
+    with session, body if body is not None else contextlib.nullcontext():
         coordinator = CoordinatorOnBus(session, f, stop, robots)
         agents = AgentsOnBus(session, f, robots, stop, reply_timeout_s,
-                             settled=coordinator.settled)
+                             settled=coordinator.settled, body=body)
 
         def on_done(sample) -> None:
             if bus.decode_sample(sample, bus.DoneMsg, log) is not None:
