@@ -201,7 +201,9 @@ class TrajectoryMsg(Message, tag="trajectory"):
     """Rows (t, x, y, theta) of every robot since the last batch, up to and including
     tick ``tick``; ``seen`` the answers the simulator has had per robot, ``lost`` the
     robots it no longer asks (agent gone, or body dead), ``rejoined`` lost robots whose
-    agents are back; ``final`` ends the rows.  The final batch of a simulator also says
+    agents are back, ``cut_off`` robots whose agents it hears only on the body link
+    (cut off from the fleet, still driving; ``fleet.sim.process.AgentsOnBus``); ``final``
+    ends the rows.  The final batch of a simulator also says
     every contact of the run (``contacts_total``; the first MAX_CONTACTS of them in
     ``contacts``); None where nobody knows them (real robots)."""
 
@@ -212,6 +214,7 @@ class TrajectoryMsg(Message, tag="trajectory"):
     seen: Annotated[dict[RobotId, Count], msgspec.Meta(max_length=MAX_ROBOTS)] = {}
     lost: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
     rejoined: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
+    cut_off: Annotated[list[RobotId], msgspec.Meta(max_length=MAX_ROBOTS)] = []
     contacts: Annotated[list[Contact], msgspec.Meta(max_length=MAX_CONTACTS)] | None = None
     contacts_total: Count = 0
 

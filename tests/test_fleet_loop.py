@@ -440,6 +440,56 @@ def test_a_robot_killed_before_it_heard_of_its_points_keeps_them_until_it_is_los
     assert handed >= held
 
 
+def test_the_cells_of_a_robot_out_of_touch_are_not_shared_out(small_world):
+    """robot_1 has swept its region and is idle; robot_2, cut off from the fleet and
+    driving on (``cut_off``), may be sweeping its cells unheard: they stay its own, and
+    robot_1 gets none until robot_2 is heard again."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    policy.book.merge(policy.book.cells_of("robot_1"))
+    theirs = policy.book.cells_of("robot_2")
+    assert theirs and not policy.book.cells_of("robot_1")
+    acks = []
+    for k in range(1, 40):
+        rows = {r: [[float(k), *starts[r][:2], 0.0]] for r in robots}
+        for r in robots:
+            policy.on_intent(IntentMsg(robot=r, seq=k, tick=20 * k, cell=-1,
+                                       mode="idle" if r == "robot_1" else "moving",
+                                       x=starts[r][0], y=starts[r][1]))
+        cut = ["robot_2"] if k < 20 else []
+        acks.append(policy.on_batch(TrajectoryMsg(tick=20 * k, rows=rows, cut_off=cut)))
+    assert all(not a.assignments for a in acks[:19])  # nothing shared while out of touch
+    shared = next(a for a in acks[19:] if a.assignments).assignments
+    assert shared["robot_1"] and sorted(shared["robot_1"] + shared["robot_2"]) == theirs
+
+
+def test_no_stall_while_a_robot_sweeps_on_out_of_touch(small_world):
+    """Nothing new heard for twice STALL_S with both robots waiting, but robot_2 cut off
+    from the fleet and still driving (``cut_off`` in the simulator's batches): what it
+    sweeps is not heard of yet, so the run goes on; once it is back and nothing comes,
+    it ends "stalled" STALL_S later."""
+    _occ, world = small_world
+    starts = {f"robot_{i + 1}": p for i, p in enumerate(spread_start_poses(world, 2))}
+    robots = sorted(starts)
+    policy = CoordinatorPolicy(world, robots, starts)
+    ends = []
+    for k in range(1, int(3.5 * STALL_S)):
+        rows = {r: [[float(k), *starts[r][:2], 0.0]] for r in robots}
+        for r in robots:
+            policy.on_intent(IntentMsg(robot=r, seq=k, tick=20 * k, cell=-1, mode="waiting",
+                                       x=starts[r][0], y=starts[r][1]))
+        cut = ["robot_2"] if k <= 2 * STALL_S else []
+        end = policy.on_batch(TrajectoryMsg(tick=20 * k, rows=rows, seen={}, cut_off=cut)).end
+        ends.append((float(k), end))
+        if end:
+            break
+    t, end = ends[-1]
+    assert end == "stalled" and 3 * STALL_S <= t <= 3 * STALL_S + 2
+    assert all(not e for _, e in ends[:-1])
+
+
 def test_a_completion_that_no_longer_moves_on_ends_stalled(small_world):
     """In the completion, robots that drive about without reaching or setting out for a
     point (two that keep holding each other up) end the run "stalled" after STALL_S,

@@ -155,9 +155,10 @@ def test_a_partitioned_robot_sweeps_on_and_its_claims_are_merged(tmp_path):
                 assert time.monotonic() < deadline, "the run did not get under way"
                 time.sleep(0.02)
             assert ip("link", "set", fleet_end, "down").returncode == 0
-            cut_at, cut_t = time.monotonic(), journal_lines(journal)  # a batch a sim second
+            cut_at = time.monotonic()
             assert wait_for_line(out / "robot_2.log", "cut off from the coordinator",
                                  10.0) is not None, "robot_2 never noticed the cut"
+            alone_t = journal_lines(journal)  # a batch a sim second: its lease has lapsed
             time.sleep(max(CUT_S - (time.monotonic() - cut_at), 0.0))  # the fault itself
             back_t = journal_lines(journal)
             assert ip("link", "set", fleet_end, "up").returncode == 0
@@ -172,12 +173,13 @@ def test_a_partitioned_robot_sweeps_on_and_its_claims_are_merged(tmp_path):
             stop_all(procs)
     log = (out / "coordinator.log").read_text()
     assert "robot_2 lost" not in log and "refused an intent of robot_2" not in log
+    assert "robot_2 out of touch, driving on" in log and "robot_2 in touch again" in log
     result = check_record(out)
     assert result["record"]["completed"] is True and result["record"]["params"]["lost"] == []
     assert result["coverage"] >= 95.0
-    # Cut off from the lease's lapse (3 s of wall time: 60 s of sim) until the link was
-    # back, the robot swept on, and what it claimed then reached the coordinator.
-    alone = (cut_t + 70.0, back_t - 5.0)
+    # Cut off from the lease's lapse (3 s of wall time) until the link was back, the
+    # robot swept on, and what it claimed then reached the coordinator.
+    alone = (alone_t + 5.0, back_t - 5.0)
     trajectory = read_csv(out / "trajectories.csv")["robot_2"]
     moving = trajectory[(trajectory[:, 0] > alone[0]) & (trajectory[:, 0] < alone[1])]
     driven_m = np.hypot(*np.diff(moving[:, 1:3], axis=0).T).sum()

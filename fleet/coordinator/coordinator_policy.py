@@ -8,13 +8,15 @@ for each batch as an ``AckMsg``:
 1. lost robots: their uncovered cells are re-partitioned among the survivors from
    where they stand; the floor their body occupies (and what it walls off) is given up;
    their completion points go to the others;
-2. an idle robot while others still have cells: re-partition what remains;
+2. an idle robot while others still have cells: re-partition what remains (but the
+   cells of a robot out of touch, which it may be sweeping unheard);
 3. every cell covered: the floor the paths missed becomes visit points, split among
    the robots where they stand (``fleet.coordinator.completion_book``); a robot that runs out gets
    a share of the points nobody has reached yet;
 4. the end: every completion point done and every robot idle ("complete"), no new
    coverage for STALL_S with everyone waiting, or in the completion no point reached
-   or set out for in STALL_S ("stalled"), or the sim-time limit.
+   or set out for in STALL_S ("stalled"; never while a robot sweeps on out of touch,
+   ``TrajectoryMsg.cut_off``), or the sim-time limit.
 
 Intents are taken with the batch they come with, after its rows: an intent whose
 robot was nowhere near where it says it stands (farther than POSE_REACH_M from every
@@ -68,6 +70,7 @@ class CoordinatorPolicy:
         self.refused = dict.fromkeys(self.robots, 0)
         self.log = []
         self.lost: list[str] = []
+        self.cut_off: list[str] = []  # robots sweeping on out of touch (the latest batch)
         self.bodies: dict[str, tuple[float, float]] = {}  # where lost robots stand [m]
         self.t = 0.0
         self.completing_t: float | None = None
@@ -161,6 +164,10 @@ class CoordinatorPolicy:
                 if self.visits is not None:
                     self.visits.passed(np.array(rows)[:, 1:3])
         self._take_intents()
+        for r in sorted(set(batch.cut_off) ^ set(self.cut_off)):
+            self.log.append(f"t={self.t:.1f} {r} out of touch, driving on: its cells held"
+                            if r in batch.cut_off else f"t={self.t:.1f} {r} in touch again")
+        self.cut_off = list(batch.cut_off)
         ack = AckMsg(tick=batch.tick, revision=self.book.revision)
         self._losses(batch.lost, ack)  # (1)
         self._returns(batch.rejoined, ack)
@@ -168,7 +175,8 @@ class CoordinatorPolicy:
         idle = [r for r in alive if self.mode(r) == "idle" and self.intents[r].visits == 0]
         cooled = self.t - self.last_rebalance >= REBALANCE_COOLDOWN_S
         if idle and cooled and self.completing_t is None and \
-                self.book.rebalance_if_idle(self.positions()):  # (2)
+                self.book.rebalance_if_idle(self.positions(),  # (2)
+                                            held=frozenset(self.cut_off)):
             self.last_rebalance = self.t
             self.repartitions += 1
             ack.assignments = self.assignments()
@@ -269,7 +277,9 @@ class CoordinatorPolicy:
                 and self.intents[r].mode in QUIET_MODES for r in alive):
             return "complete"
         progress = self._progress()
-        if progress != self.progress_mark[0]:
+        # A robot out of touch may be sweeping what nobody has heard of yet: no stall
+        # while one is (a 30 s cut at 20x: stalled, its 600 s of coverage unheard).
+        if progress != self.progress_mark[0] or self.cut_off:
             self.progress_mark = (progress, self.t)
         elif self.t - self.progress_mark[1] > STALL_S:
             if self.completing_t is None and all(self.mode(r) in QUIET_MODES for r in alive):

@@ -68,13 +68,16 @@ class CoverageBook:
         return [int(c) for c in np.nonzero((self.owner == k) & ~self.covered & ~self.blocked)[0]]
 
     # -- regions --------------------------------------------------------------------
-    def partition(self, positions: dict[str, int]) -> None:
-        """Split the uncovered cells among the alive robots at ``positions`` (cell ids)."""
+    def partition(self, positions: dict[str, int], held: frozenset[str] = frozenset()) -> None:
+        """Split the uncovered cells among the alive robots at ``positions`` (cell ids);
+        the cells of the ``held`` robots stay theirs, and they get no others."""
         grid = self.world.grid
-        robots = [r for r in self.robots if r in self.alive and positions.get(r, -1) >= 0]
-        self.owner[:] = -1
+        robots = [r for r in self.robots if r in self.alive and positions.get(r, -1) >= 0
+                  and r not in held]
+        kept = np.isin(self.owner, [self.robots.index(r) for r in held])
+        self.owner[~kept] = -1
         self.revision += 1
-        todo = ~self.covered & ~self.blocked
+        todo = ~self.covered & ~self.blocked & ~kept
         if not robots or not todo.any():
             return
         cells = distinct_cells([positions[r] for r in robots], self.world)
@@ -162,13 +165,15 @@ class CoverageBook:
         _, labels = connected_components(graph, directed=False)
         return ~np.isin(labels, labels[starts]) & open_
 
-    def rebalance_if_idle(self, positions: dict[str, int], min_cells: int = 1) -> bool:
-        """Re-partition when an alive robot has no work left but others have some."""
+    def rebalance_if_idle(self, positions: dict[str, int], min_cells: int = 1,
+                          held: frozenset[str] = frozenset()) -> bool:
+        """Re-partition when an alive robot has no work left but others have some; the
+        ``held`` robots' cells are not shared (robots out of touch, sweeping them)."""
         alive = [r for r in self.robots if r in self.alive]
-        idle = [r for r in alive if self.remaining(r) == 0]
-        busy = sum(self.remaining(r) for r in alive)
+        idle = [r for r in alive if self.remaining(r) == 0 and r not in held]
+        busy = sum(self.remaining(r) for r in alive if r not in held)
         if idle and busy >= min_cells:
-            self.partition(positions)
+            self.partition(positions, held)
             return True
         return False
 

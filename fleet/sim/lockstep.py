@@ -91,6 +91,7 @@ class FleetStepper:
         self.awaiting: int | None = None  # the batch whose ack is to be applied next
         self.lost: set[str] = set()
         self.back: set[str] = set()  # lost robots whose agents are back, for the coordinator
+        self.cut_off: list[str] = []  # agents heard only on the body link, for the coordinator
         self.news: set[str] = set()
         self.carry: dict[str, EventKind] = {}  # found right after an answer: next tick
         self.commands: dict[str, tuple[float, float]] = {}
@@ -114,6 +115,7 @@ class FleetStepper:
                     for c in hits[:MAX_CONTACTS]] if final else None
         msg = TrajectoryMsg(tick=self.tick, rows=self.rows, final=final, seen=seen,
                             lost=sorted(self.lost), rejoined=sorted(self.back),
+                            cut_off=list(self.cut_off),
                             contacts=contacts, contacts_total=len(hits) if final else 0)
         self.rows = {r: [] for r in self.robots}
         return msg

@@ -166,6 +166,13 @@ class AgentsOnBus:
         with self.lock:
             return robot in self.alive
 
+    def cut_off(self) -> list[str]:
+        """Agents whose token is on the body link only: cut off from the fleet."""
+        if len(self.tokens) < 2:
+            return []
+        with self.lock:
+            return sorted(self.tokens[1] - self.tokens[0])
+
     def returned(self) -> list[str]:
         """Agents reported gone whose token is back (a frozen agent woke up)."""
         if not self.reported:  # asked every tick: nobody was lost, nothing to look at
@@ -337,6 +344,8 @@ def run_sim(scenario: FleetScenario, connect: list[str], stop: threading.Event,
         started = time.monotonic()
 
         def after_tick(s: FleetStepper) -> None:
+            if body is not None:
+                s.cut_off = agents.cut_off()
             if s.batch_due:
                 for r, st in s.states.items():
                     state_pubs[r].put(bus.StateMsg(
