@@ -49,7 +49,7 @@ from fleet.core.fleet_world import build_world, spread_start_poses
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import load_map
 from fleet.run.fleet_loop import run_fleet
-from fleet.run.up import launch, stop_all
+from fleet.run.up import launch, part_commands, start_part, stop_all
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 
 VIEW_ENTITIES = ["/world/map", "/world/regions", "/world/coverage", "/metrics/coverage_pct"]
@@ -371,6 +371,14 @@ def test_people_crossing_the_bundled_map(tmp_path):
     assert no_process_left(str(out / "scenario.json"))
 
 
+def every_part_exits_cleanly(procs: dict) -> None:
+    """The coordinator ends the run with exit 0, and every other part exits 0 after it."""
+    procs["coordinator"].wait(timeout=300)
+    assert procs["coordinator"].returncode == 0
+    for name, p in procs.items():
+        assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+
+
 def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None,
                at_pct: float = 5.0) -> dict:
     """Launch a fleet, call ``during(endpoint)`` once it is under way (``at_pct`` covered),
@@ -380,10 +388,7 @@ def run_to_end(scenario: FleetScenario, out: Path, view_args=None, during=None,
         if during is not None:
             assert wait_progress(endpoint, scenario.fleet, at_pct, 180.0)
             during(endpoint)
-        procs["coordinator"].wait(timeout=300)
-        assert procs["coordinator"].returncode == 0
-        for name, p in procs.items():
-            assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+        every_part_exits_cleanly(procs)
     finally:
         stop_all(procs)
     return procs
@@ -515,6 +520,31 @@ def test_fleet_up_and_the_in_process_loop_give_the_same_run(tmp_path, k):
     out = tmp_path / "run"
     scenario = scenario_for(out, k=k, map_path=SMALL_MAP, edge_pass=True)
     run_to_end(scenario, out)
+    assert_same_run_in_process(scenario, out)
+
+
+def test_agents_on_the_body_link_give_the_same_run(tmp_path):
+    """Every agent also on the simulator's body link (``--body-listen``, ``--body``):
+    events and routes go there, the rest through the coordinator, and in lockstep the
+    run is still the in-process loop's, to the tick."""
+    out = tmp_path / "run"
+    out.mkdir()
+    scenario = scenario_for(out, k=3, map_path=SMALL_MAP, edge_pass=True)
+    path = out / "scenario.json"
+    scenario.save(path)
+    body = f"tcp/127.0.0.1:{bus.free_port()}"
+    parts = part_commands(path, scenario, f"tcp/127.0.0.1:{bus.free_port()}")
+    parts["sim"] += ["--body-listen", body]
+    for r in scenario.robot_ids:
+        parts[r] += ["--body", body]
+    procs = {}
+    try:
+        for name, cmd in parts.items():
+            procs[name] = start_part(name, cmd, out)
+        every_part_exits_cleanly(procs)
+    finally:
+        stop_all(procs)
+    assert "the robots' body link listens on " + body in (out / "sim.log").read_text()
     assert_same_run_in_process(scenario, out)
 
 

@@ -23,6 +23,7 @@ from checkers import read_csv
 from test_fleet_runtime import (
     check_record,
     check_rejoined_and_drove,
+    every_part_exits_cleanly,
     journal_lines,
     no_process_left,
     scenario_for,
@@ -122,10 +123,7 @@ def test_a_partitioned_agent_is_lost_then_takes_part_again(tmp_path):
             assert ip("link", "set", host_end, "up").returncode == 0
             assert wait_for_line(out / "coordinator.log", "robot_2 rejoined", 60.0) is not None, \
                 "robot_2 did not take part again"
-            procs["coordinator"].wait(timeout=300)
-            assert procs["coordinator"].returncode == 0
-            for name, p in procs.items():
-                assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+            every_part_exits_cleanly(procs)
         finally:
             ip("link", "set", host_end, "up")
             stop_all(procs)
@@ -164,10 +162,7 @@ def test_a_partitioned_robot_sweeps_on_and_its_claims_are_merged(tmp_path):
             assert ip("link", "set", fleet_end, "up").returncode == 0
             assert wait_for_line(out / "robot_2.log", "the coordinator is back", 60.0) \
                 is not None, "robot_2 did not reach the coordinator again"
-            procs["coordinator"].wait(timeout=300)
-            assert procs["coordinator"].returncode == 0
-            for name, p in procs.items():
-                assert p.wait(timeout=30) == 0, f"{name} exited with {p.returncode}"
+            every_part_exits_cleanly(procs)
         finally:
             ip("link", "set", fleet_end, "up")
             stop_all(procs)
