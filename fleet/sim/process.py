@@ -66,7 +66,6 @@ class AgentsOnBus:
         self.reply_timeout_s = reply_timeout_s
         sessions = [session] if body is None else [session, body]
         self.tokens: list[set[str]] = [set() for _ in sessions]  # agents' tokens, per session
-        self.alive: set[str] = set()  # a token on any session
         self.joined: set[str] = set()
         self.reported: set[str] = set()
         self.routes: dict[str, deque[bus.RouteMsg]] = {r: deque() for r in robots}
@@ -81,6 +80,11 @@ class AgentsOnBus:
                                                   lambda sample, i=i: self._on_alive(sample, i),
                                                   history=True),
             ]
+
+    @property
+    def alive(self) -> set[str]:
+        """Agents with a token on either session."""
+        return set().union(*self.tokens)
 
     def _on_route(self, sample) -> None:
         msg = bus.decode_sample(sample, bus.RouteMsg, log, self.ctx)  # the fleet's, on its key
@@ -100,19 +104,17 @@ class AgentsOnBus:
         with self.lock:
             if r not in self.routes:
                 return
+            was_there = r in self.alive
             tokens = self.tokens[session]
             (tokens.add if sample.kind == zenoh.SampleKind.PUT else tokens.discard)(r)
-            there = any(r in t for t in self.tokens)
-            if there:
-                if r not in self.alive and r in self.asked:
+            if r in self.alive:
+                if not was_there and r in self.asked:
                     # Back (a router that came back, a link that healed): a question
                     # asked before is lost, or its answer is; ask again now rather than
                     # after OVERDUE_S (200 s of a robot standing at 40x).
                     self.asked[r] = (self.asked[r][0], -math.inf)
-                self.alive.add(r)
                 self.joined.add(r)
-            elif r in self.alive:
-                self.alive.discard(r)
+            elif was_there:
                 self.gone_at[r] = time.monotonic()
             self.lock.notify_all()
 
