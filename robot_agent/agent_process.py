@@ -298,7 +298,7 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
                     intent_pub.put(payload)
                 return route
 
-        coordinator = {"there": False, "away": False}
+        coordinator = {"there": False}  # its token seen once (away: ``recent.away``)
 
         def on_coordinator(sample) -> None:
             """The coordinator's token: when it comes back after being away (restarted
@@ -306,16 +306,15 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
             every one since it went away); with a body link, what the acks said while
             it was away is fetched."""
             if sample.kind != zenoh.SampleKind.PUT:
-                coordinator["away"] = coordinator["there"]
-                recent.went_away()
+                if coordinator["there"]:
+                    recent.went_away()
                 if body:
                     log.warning("%s: cut off from the coordinator; sweeping on from what "
                                 "it knew", robot)
                     inbox.fleet_there(False)
                 return
             coordinator["there"] = True
-            if coordinator["away"]:
-                coordinator["away"] = False
+            if recent.away:
                 again = recent.back()
                 log.info("%s: the coordinator is back; sending %d recent intents again",
                          robot, len(again))
