@@ -7,6 +7,7 @@ import pytest
 from checkers import colliding_points, to_pixel
 from conftest import write_map
 
+from fleet.core.controller import ControllerParams
 from fleet.core.maps import load_map
 from fleet.core.robot_base import GO_ON_WAKE_TICKS, BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import MovingObstacle, SimConfig, SimRobot, Simulator
@@ -227,3 +228,62 @@ def test_a_body_driving_alongside_does_not_hold_the_robot():
     reading = (0.1, 0.2)
     assert not base.holds(0.0, 0.3, reading, (reading,))
     assert not base.holds(0.0, 0.3, (0.3, 0.6), ((0.3, 0.6),))
+
+
+def back_up(room, goal_x: float, reverse_max_m: float | None = None,
+            people: tuple[MovingObstacle, ...] = ()):
+    """A robot at (2.5, 1.0) facing +x is sent to (goal_x, 1.0) behind it; (events,
+    states, the speeds it drove at [m/s], the heading it turned through [rad])."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=people))
+    sim.reset(0, {"a": (2.5, 1.0, 0.0)})
+    params = BaseParams(stuck_ticks=40) if reverse_max_m is None else \
+        BaseParams(ControllerParams(reverse_max_m=reverse_max_m), stuck_ticks=40)
+    base = RobotBase(params)
+    base.follow(1, np.array([[goal_x, 1.0]]), tick=0)
+    events, speeds, turned = [], [], 0.0
+    states = sim.snapshot()
+    for tick in range(400):
+        st = states["a"]
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind is not None:
+            events.append((tick, kind))
+            break
+        speeds.append(command[0])
+        states = sim.step({"a": command})
+        turned += abs(states["a"].omega) * 0.05
+    return events, states, np.array(speeds), turned
+
+
+def test_a_short_way_back_is_backed_up_instead_of_turning_round(room):
+    """0.8 m straight behind the robot: it drives backwards, its heading kept, and is
+    there 2.6 s sooner than turning round (pi by the turn limits) and driving on."""
+    events, states, speeds, turned = back_up(room, 1.7)
+    assert [k for _, k in events] == [EventKind.DONE]
+    assert np.hypot(states["a"].x - 1.7, states["a"].y - 1.0) <= 0.02
+    assert speeds.min() < -0.29 and speeds.max() <= 0.0 and turned < 0.05
+    assert abs(states["a"].theta) < 0.02 and not states["a"].collisions
+    turned_round, _, forward, spun = back_up(room, 1.7, reverse_max_m=0.0)
+    assert forward.min() >= 0.0 and spun > np.pi - 0.02
+    assert turned_round[0][0] - events[0][0] > 2.4 / 0.05
+
+
+def test_a_long_way_back_is_driven_forwards(room):
+    """Farther behind than ``reverse_max_m`` (1 m): the robot turns round."""
+    events, states, speeds, turned = back_up(room, 1.2)
+    assert [k for _, k in events] == [EventKind.DONE]
+    assert speeds.min() >= 0.0 and turned > np.pi - 0.02
+    assert abs(abs(states["a"].theta) - np.pi) < 0.02
+
+
+def test_a_body_behind_a_robot_backing_up_stops_it_untouched(room):
+    """A person stands in the way behind the robot, another one ahead of it: it backs
+    up, stops short of the one behind within the guard, never touching, and says
+    blocked (the single proximity reading is of the way it moves)."""
+    person = MovingObstacle(0.2, ((1.4, 1.0),))
+    ahead = MovingObstacle(0.2, ((2.95, 1.0),))  # in range all the way
+    events, states, speeds, _ = back_up(room, 1.6, people=(person, ahead))
+    assert [k for _, k in events] == [EventKind.BLOCKED]
+    assert speeds.min() < -0.2 and not states["a"].collisions
+    gap = states["a"].x - 1.4 - 0.2 - 0.15
+    assert 0.0 < gap < 0.06 + 0.05

@@ -29,6 +29,14 @@ straight from there when extended; then the curve ends at the speed that run all
 A robot too late for the curve (it already brakes for the lane's end) drives the turn
 point-and-go.
 
+A stop whose way on lies behind the robot (a turn above REVERSE_RAD: out of a dead
+end, back from a point by a wall) is driven backwards when the leg on from there is at
+most ``reverse_max_m`` long, instead of turning round.  A differential drive backing up
+is the same robot driving forwards with its heading turned by pi and its speed negated:
+the controller computes the command in that mirrored frame, and the base's safety
+checks the way the robot moves (``RobotBase``).  The direction is chosen afresh at every
+stop; a leg too long to back up is driven forwards.
+
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
 waypoint and stops on it before it turns.
@@ -77,6 +85,9 @@ LINE_MIN_M = 0.1
 # heading tolerances; one passing a waypoint faster than ROLLING_MPS [m/s] too.
 DRIVING_BAND = 3.0
 ROLLING_MPS = 0.05
+# A stop turning by more than this may back up the leg on instead [rad]: a turn of
+# 2 rad takes 1.8 s by the drive limits, backing up none.
+REVERSE_RAD = 2.0
 
 
 @dataclass
@@ -102,6 +113,8 @@ class ControllerParams:
         heading_tolerance_rad: turn in place until the bearing error is below this [rad].
         heading_gain: omega = heading_gain x bearing error while driving [1/s].
         straight_rad: waypoints whose turn is below this are driven through [rad].
+        reverse_max_m: legs up to this long that lie behind the robot are driven
+            backwards instead of turning round [m]; 0: always forwards.
     """
 
     limits: DriveLimits = field(default_factory=DriveLimits)
@@ -110,6 +123,7 @@ class ControllerParams:
     heading_tolerance_rad: float = 0.01
     heading_gain: float = 2.0
     straight_rad: float = 0.02
+    reverse_max_m: float = 1.0
 
 
 @dataclass
@@ -136,6 +150,8 @@ class WaypointFollower:
         self._next_run: _Run | None = None  # the curve to drive once turned onto it
         # (a lane's end, the next lane's start) of a U-turn to drive as a curve
         self._uturn_at: tuple[int, int] | None = None
+        self.reverse = False  # backing up: driving forwards in the mirrored frame
+        self._faced = -1  # the waypoint the direction was last chosen for
 
     def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
         """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``.  The
@@ -341,7 +357,16 @@ class WaypointFollower:
 
     def command(self, x: float, y: float, theta: float, v: float = 0.0,
                 omega: float = 0.0) -> tuple[float, float]:
-        """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega)."""
+        """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega);
+        v < 0 while the robot backs up."""
+        if self.reverse:
+            theta, v = theta + math.pi, -v
+        speed, turn = self._command(x, y, theta, v, omega)
+        return (-speed if self.reverse else speed), turn
+
+    def _command(self, x: float, y: float, theta: float, v: float,
+                 omega: float) -> tuple[float, float]:
+        """``command`` in the frame the robot drives forwards in."""
         p = self.params
         lim = p.limits
         if self._uturn_at is not None and self._run is None:
@@ -372,6 +397,12 @@ class WaypointFollower:
         if self.done:
             return 0.0, 0.0
         error = self._heading_error(x, y, theta)
+        if self.turning and self._faced != self.index and abs(v) < ROLLING_MPS:
+            self._faced = self.index
+            if self._faces_about(x, y, error):
+                self.reverse = not self.reverse
+                theta, v = theta + math.pi, -v
+                error = wrap_angle(error + math.pi)
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
             self.turning = False
         elif not self.turning and abs(error) > DRIVING_BAND * p.heading_tolerance_rad:
@@ -394,6 +425,37 @@ class WaypointFollower:
             omega_cmd = line
         turn = max(-lim.max_turn_rate_rps, min(lim.max_turn_rate_rps, omega_cmd))
         return speed, turn
+
+    def _faces_about(self, x: float, y: float, error: float) -> bool:
+        """At a stop, turning by ``error`` [rad] onto the way on: whether to change
+        between driving forwards and backing up.  Backing up where the turn is above
+        REVERSE_RAD and the leg on is at most ``reverse_max_m``; forwards where the leg
+        is longer, or the way on lies ahead of the robot's front."""
+        limit = self.params.reverse_max_m
+        if limit <= 0 and not self.reverse:
+            return False
+        about = abs(error) > REVERSE_RAD
+        if self.reverse and not about:
+            return self._leg_m(x, y) > limit  # too long to back up further
+        return about and (self.reverse or self._leg_m(x, y) <= limit)
+
+    def _leg_m(self, x: float, y: float) -> float:
+        """The length [m] of the leg from (x, y) to the next stop: the curve about to
+        be driven, else the straight run through the waypoints in line."""
+        if self._next_run is not None:
+            return float(self._next_run.curve.s[-1])
+        pts = self._xy
+        tx, ty = pts[self.index]
+        total = math.hypot(tx - x, ty - y)
+        heading = math.atan2(ty - y, tx - x)
+        for k in range(self.index, len(pts) - 1):
+            if self._starts_curve(k) or k in self._marked:
+                break
+            dx, dy = pts[k + 1][0] - pts[k][0], pts[k + 1][1] - pts[k][1]
+            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > self.params.straight_rad:
+                break
+            total += math.hypot(dx, dy)
+        return total
 
     def _line(self, x: float, y: float, theta: float, v: float) -> float | None:
         """On a route reached within a tight tolerance (``tolerance_m``: along walls),

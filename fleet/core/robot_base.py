@@ -229,7 +229,11 @@ class RobotBase:
         command = self.follower.command(x, y, theta, v, omega)
         if self.follower.done:
             return self._drop(EventKind.DONE)
-        if command[0] > 0 and self._held(theta, v):
+        driving_on = command[0] > 0
+        if self.follower.reverse:
+            # Backing up: what is behind the robot is in the way (the mirrored frame).
+            theta, v, driving_on = theta + math.pi, -v, command[0] < 0
+        if driving_on and self._held(theta, v):
             self.no_progress += 1
             if self.no_progress > self.params.stuck_ticks:
                 return self._drop(EventKind.BLOCKED)

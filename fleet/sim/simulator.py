@@ -115,6 +115,7 @@ class RobotState:
     scan: np.ndarray | None = None
     nearest: tuple[float, float] | None = None  # (dx, dy) [m] to the nearest body surface
     bodies: tuple[tuple[float, float], ...] = ()  # (dx, dy) [m] to every body in range
+    backing: bool = False  # its last command that moved it was backwards
 
 
 @dataclass(frozen=True)
@@ -242,6 +243,9 @@ class Simulator:
                 else:
                     st.stalled = True
         self._update_obstacles(dt)
+        for rid, (v, _) in commands.items():
+            if v != 0 and rid in self.states:
+                self.states[rid].backing = v < 0
         self._move_all(commands, dt, t_next)
         self.t = t_next
         for st in self.states.values():
@@ -309,7 +313,10 @@ class Simulator:
         """(4) Proximity readings by the kernel ``fleet.sim.motion.sense_bodies``."""
         states = list(self.states.values())
         n = len(states)
-        bodies = [(st.x, st.y, self._radius[st.robot], st.theta) for st in states]
+        # A robot backing up reads what is behind it first: the way it moves, also
+        # while it stands held on the way.
+        bodies = [(st.x, st.y, self._radius[st.robot], st.theta + (math.pi if st.backing else 0.0))
+                  for st in states]
         bodies += [(cx, cy, r, 0.0) for _, cx, cy, r in self._obstacles_now]
         xyr = np.array(bodies, dtype=float).reshape(-1, 4)
         gaps = np.empty((n, len(xyr)))
