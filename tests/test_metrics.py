@@ -8,6 +8,7 @@ import pytest
 from fleet.core.kinematics import DriveLimits
 from fleet.core.metrics import (
     coverage_metrics,
+    heading_rotation,
     overlap_pct,
     path_length,
     swept_mask,
@@ -47,6 +48,16 @@ def test_path_length_turns_and_rotation_of_an_l_and_a_u():
     # A reversal is one turn of pi.
     back = np.array([[0, 0], [2, 0], [1, 0]], dtype=float)
     assert turns_and_rotation(back) == (1, pytest.approx(np.pi))
+
+
+def test_what_a_robot_turned_is_its_heading_change_not_its_paths():
+    # Backing up the way it came: the path turns round, the robot does not.
+    assert heading_rotation(np.zeros(3)) == 0.0
+    # A full circle in place, across the +-pi seam, then half of it back.
+    h = np.pi / 2
+    theta = np.array([0.0, h, np.pi - 0.05, 0.05 - np.pi, -h, 0.0, -h, 0.05 - np.pi, np.pi])
+    assert heading_rotation(theta) == pytest.approx(3 * np.pi)
+    assert heading_rotation(np.array([2.0])) == 0.0
 
 
 def test_overlap_counts_repeated_cell_visits():

@@ -13,7 +13,13 @@ from fleet.core.fine_coverage import floor_figures
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.footprint import coverage_radius_px
-from fleet.core.metrics import overlap_pct, path_length, swept_mask, turns_and_rotation
+from fleet.core.metrics import (
+    heading_rotation,
+    overlap_pct,
+    path_length,
+    swept_mask,
+    turns_and_rotation,
+)
 from fleet.core.render import coverage_picture, save_picture
 from fleet.core.run_record import write_run_json, write_trajectories
 
@@ -37,7 +43,8 @@ def fleet_metrics(world: FleetWorld, trajectories: dict[str, np.ndarray],
         union |= swept
         length = path_length(traj[:, 1:3])
         total_length += length
-        turns, rotation = turns_and_rotation(traj[:, 1:3])
+        turns, _ = turns_and_rotation(traj[:, 1:3])
+        rotation = heading_rotation(traj[:, 3])  # what it turned, backing up not counted
         cells = world.cells_of(traj[:, 1:3]).tolist()
         visits = [c for i, c in enumerate(cells) if c >= 0 and (i == 0 or c != cells[i - 1])]
         robots[r] = {

@@ -12,7 +12,10 @@ All of them can be recomputed from the map and a trajectory alone:
 * ``path_length_m``: summed length of the trajectory's straight segments [m].
 * ``turns``: vertices of the path (collinear points merged) where the heading changes
   by more than ``TURN_THRESHOLD_RAD``.
-* ``rotation_rad``: summed absolute heading change at those vertices [rad].
+* ``rotation_rad``: summed absolute heading change at those vertices [rad]; for a run
+  whose trajectory records the robot's heading (fleet runs), what the robot turned:
+  the summed absolute change of that heading (``heading_rotation``).  A robot backing
+  up out of a dead end turns its path round without turning itself.
 * ``overlap_pct``: repeated cell visits, 100 * (visits - distinct cells) / distinct cells.
 * ``redundancy``: repeated floor, path length x w / swept floor area - 1 (0 for a
   perfect lawnmower without any re-swept floor).
@@ -101,6 +104,14 @@ def turns_and_rotation(points_xy: np.ndarray) -> tuple[int, float]:
     change = heading_changes(points_xy)
     turning = change > TURN_THRESHOLD_RAD
     return int(turning.sum()), float(change[turning].sum())
+
+
+def heading_rotation(theta: np.ndarray) -> float:
+    """What a robot turned [rad]: the summed absolute change of its recorded heading
+    ``theta`` (N,) [rad], each step wrapped to [-pi, pi]."""
+    if len(theta) < 2:
+        return 0.0
+    return float(np.abs(np.angle(np.exp(1j * np.diff(theta)))).sum())
 
 
 def overlap_pct(visits: list[int] | np.ndarray) -> float:
