@@ -330,3 +330,19 @@ def test_a_waypoint_turning_less_than_straight_is_passed_without_a_swing(room, f
     # No turning while driving on (the swing: a turn in place asked at speed).
     rate = np.abs(np.diff(rows[:, 3])) / np.diff(rows[:, 0])
     assert rate[v[1:] > 0.1].max() < 0.2
+
+
+def test_fleet_plans_timing_backs_up_where_the_base_does(room):
+    """A comb of dead ends (back 0.6 m, then 0.5 m after a quarter turn): the base backs
+    both up instead of turning round, and the timing `fleet plan` uses does the same,
+    within 5 % of the drive (turning round each time: 5 s slower)."""
+    route = np.array([[1.0, 1.0], [2.5, 1.0], [1.9, 1.0], [1.9, 1.6], [2.8, 1.6], [2.3, 1.6]])
+    driven = drive(room, route, ())
+    assert driven[:, 4].min() < -0.25  # it backed up
+    turned = np.abs(np.angle(np.exp(1j * np.diff(driven[:, 3])))).sum()
+    assert turned == pytest.approx(np.pi, abs=0.05)  # two quarter turns, no turning round
+    timed = timed_trajectory(route, DriveLimits())
+    assert timed[-1, 0] == pytest.approx(driven[-1, 0], rel=0.05)
+    assert np.abs(np.angle(np.exp(1j * np.diff(timed[:, 3])))).sum() == pytest.approx(np.pi)
+    round_each_time = timed_trajectory(route, DriveLimits(), reverse_max_m=0.0)
+    assert round_each_time[-1, 0] > timed[-1, 0] + 4.5

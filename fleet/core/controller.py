@@ -35,7 +35,7 @@ most ``reverse_max_m`` long, instead of turning round.  A differential drive bac
 is the same robot driving forwards with its heading turned by pi and its speed negated:
 the controller computes the command in that mirrored frame, and the base's safety
 checks the way the robot moves (``RobotBase``).  The direction is chosen afresh at every
-stop; a leg too long to back up is driven forwards.
+stop; a leg too long to back up, and every curve, is driven forwards.
 
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
@@ -222,6 +222,9 @@ class WaypointFollower:
         k, last = self._uturn_at
         if self.index < k or self.turning:
             return  # not yet on the run into the lane's end
+        if self.reverse:
+            self._uturn_at = None  # backing up the lane: the turn is driven point-and-go
+            return
         self._uturn_at = None
         if self.index > k:
             return
@@ -397,7 +400,9 @@ class WaypointFollower:
         if self.done:
             return 0.0, 0.0
         error = self._heading_error(x, y, theta)
-        if self.turning and self._faced != self.index and abs(v) < ROLLING_MPS:
+        if self.turning and self._faced != self.index:
+            # Chosen as the robot reaches the stop: turning towards the way on while it
+            # still rolls and then backing up swung it 0.1 rad out and back.
             self._faced = self.index
             if self._faces_about(x, y, error):
                 self.reverse = not self.reverse
@@ -440,10 +445,11 @@ class WaypointFollower:
         return about and (self.reverse or self._leg_m(x, y) <= limit)
 
     def _leg_m(self, x: float, y: float) -> float:
-        """The length [m] of the leg from (x, y) to the next stop: the curve about to
-        be driven, else the straight run through the waypoints in line."""
+        """The length [m] of the straight leg from (x, y) to the next stop, through the
+        waypoints in line; infinite where a curve starts (curves are driven forwards,
+        as ``fleet.core.trajectory`` times them)."""
         if self._next_run is not None:
-            return float(self._next_run.curve.s[-1])
+            return math.inf
         pts = self._xy
         tx, ty = pts[self.index]
         total = math.hypot(tx - x, ty - y)

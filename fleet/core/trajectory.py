@@ -15,12 +15,20 @@ the path itself (no cut corners).
 
 Vertices marked to drive through (``flow``, see ``fleet.core.cornering``) join their
 legs into curves, timed with the speed profile the base tracks them at.
+
+Where the way on from a stop lies behind the robot and the straight run from there is
+short, the base backs it up instead of turning round (``fleet.core.controller``,
+REVERSE_RAD and ``reverse_max_m``); so does the timed robot: the same rule at every
+stop, its heading then pi off the way it moves.  Curves are driven forwards.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from fleet.core.controller import REVERSE_RAD, ControllerParams
 from fleet.core.cornering import Curve, route_curves
 from fleet.core.kinematics import DriveLimits
 
@@ -61,12 +69,14 @@ def _speed_caps(pts: np.ndarray, lim: DriveLimits, straight_rad: float
 
 def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
                      dt_s: float = 0.1, straight_rad: float = STRAIGHT_RAD,
-                     flow: np.ndarray | None = None) -> np.ndarray:
+                     flow: np.ndarray | None = None,
+                     reverse_max_m: float = ControllerParams().reverse_max_m) -> np.ndarray:
     """(K, 4) array of rows (t [s], x [m], y [m], theta [rad]) along the path.
 
     ``flow`` (one bool per vertex, see ``fleet.core.cornering``) marks the turns the
     robot drives through: each leg between stops with a marked vertex is a curve, driven
-    at its speed profile; the rest is point-and-go, with turns in place between.
+    at its speed profile; the rest is point-and-go, with turns in place between, and
+    straight runs of up to ``reverse_max_m`` [m] behind the robot backed up (0: never).
     """
     lim = limits or DriveLimits()
     pts = np.asarray(points_xy, dtype=np.float64)
@@ -77,19 +87,20 @@ def timed_trajectory(points_xy: np.ndarray, limits: DriveLimits | None = None,
         return np.array([[0.0, pts[0, 0], pts[0, 1], 0.0]])
     curves = route_curves(pts, flow, lim, straight_rad) if flow.any() else {}
     if not curves:
-        return _point_and_go(pts, lim, dt_s, straight_rad)
+        return _point_and_go(pts, lim, dt_s, straight_rad, reverse_max_m)
     parts: list[np.ndarray] = []
     t, heading, plain_from = 0.0, None, 0
     for a in sorted(curves):
         curve = curves[a]
         if a > plain_from:
-            t, heading = _append(parts, _point_and_go(pts[plain_from:a + 1], lim, dt_s,
-                                                      straight_rad), t, heading, lim, dt_s)
+            rows = _point_and_go(pts[plain_from:a + 1], lim, dt_s, straight_rad,
+                                 reverse_max_m, heading)
+            t, heading = _append(parts, rows, t, heading, lim, dt_s)
         t, heading = _append(parts, _curve_rows(curve, dt_s), t, heading, lim, dt_s)
         plain_from = a + len(curve.vertex_s) - 1
     if plain_from < len(pts) - 1:
-        t, heading = _append(parts, _point_and_go(pts[plain_from:], lim, dt_s, straight_rad),
-                             t, heading, lim, dt_s)
+        rows = _point_and_go(pts[plain_from:], lim, dt_s, straight_rad, reverse_max_m, heading)
+        t, heading = _append(parts, rows, t, heading, lim, dt_s)
     return np.concatenate(parts)
 
 
@@ -124,17 +135,52 @@ def _append(parts: list[np.ndarray], rows: np.ndarray, t: float, heading: float 
         else heading
 
 
-def _point_and_go(pts: np.ndarray, lim: DriveLimits, dt_s: float, straight_rad: float
-                  ) -> np.ndarray:
+def _facing(heading: np.ndarray, length: np.ndarray, stop: np.ndarray,
+            reverse_max_m: float, start: float | None) -> np.ndarray:
+    """The robot's heading [rad] along each segment (unwrapped: its differences are the
+    turns), for segments of ``heading`` [rad] and ``length`` [m] with ``stop`` per
+    vertex: at each stop the base's rule (``WaypointFollower._faces_about``) chooses
+    between driving on forwards and backing up the straight run to the next stop.
+    ``start``: the heading it stands at first [rad]; None: along the first segment."""
+    n = len(heading)
+    run = np.empty(n)  # the straight run from each segment on to the next stop [m]
+    acc = 0.0
+    for k in range(n - 1, -1, -1):
+        acc = length[k] + (0.0 if stop[k + 1] else acc)
+        run[k] = acc
+    facing = np.empty(n)
+    backing = False
+    before = heading[0] if start is None else start
+    for k in range(n):
+        drive = before + (math.pi if backing else 0.0)  # the way the robot drives
+        error = math.remainder(heading[k] - drive, 2 * math.pi)
+        if stop[k] and not (k == 0 and start is None):
+            about = abs(error) > REVERSE_RAD
+            if backing and not about:
+                flip = run[k] > reverse_max_m
+            else:
+                flip = about and (backing or (reverse_max_m > 0 and run[k] <= reverse_max_m))
+            if flip:
+                backing = not backing
+                error = math.remainder(error + math.pi, 2 * math.pi)
+        facing[k] = before + error
+        before = facing[k]
+    return facing
+
+
+def _point_and_go(pts: np.ndarray, lim: DriveLimits, dt_s: float, straight_rad: float,
+                  reverse_max_m: float = 0.0, start: float | None = None) -> np.ndarray:
     """Rows (t, x, y, theta) of a path (>= 2 distinct points) driven point-and-go from
-    a stop facing along its first segment (see the module)."""
+    a stop facing along its first segment, or at ``start`` [rad] (see the module); the
+    first row's theta is the heading it drives the first segment at."""
     a = lim.max_accel_mps2
     cap, stop = _speed_caps(pts, lim, straight_rad)
     steps = np.diff(pts, axis=0)
     length = np.hypot(*steps.T)
     heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
     n = len(length)
-    turn = np.r_[0.0, np.abs(np.diff(heading)), 0.0]  # per vertex
+    facing = _facing(heading, length, stop, reverse_max_m, start)
+    turn = np.r_[0.0, np.abs(np.diff(facing)), 0.0]  # in place, per vertex
     v = cap.copy()  # vertex speeds: forward, then backward pass
     for k in range(n):
         v[k + 1] = min(v[k + 1], np.sqrt(v[k] ** 2 + 2 * a * length[k]))
@@ -167,12 +213,11 @@ def _point_and_go(pts: np.ndarray, lim: DriveLimits, dt_s: float, straight_rad: 
                               d_up[k] + d_cruise[k] + peak[k] * tau_d - 0.5 * a * tau_d ** 2))
     frac = np.where(driving, np.clip(along / np.maximum(length[k], 1e-12), 0.0, 1.0), 0.0)
     xy = pts[k] + frac[:, None] * steps[k]
-    # Heading: along the segment while driving; turning from the last segment's heading.
-    prev_heading = np.r_[heading[0], heading[:-1]]
+    # Heading: the facing while driving; turning from the last segment's facing.
+    prev_facing = np.r_[facing[0], facing[:-1]]
     turned = _progress(t - begins[2 * k], turn_t[k], turn_peak[k],
                        lim.max_angular_accel_rps2, turn_in_place[k])
-    theta = np.where(driving, heading[k],
-                     prev_heading[k] + (heading[k] - prev_heading[k]) * turned)
+    theta = np.where(driving, facing[k], prev_facing[k] + (facing[k] - prev_facing[k]) * turned)
     theta = np.angle(np.exp(1j * theta))
     return np.column_stack([t, xy, theta])
 
