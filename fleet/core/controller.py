@@ -394,7 +394,8 @@ class WaypointFollower:
                 # passed at 0.28 m/s and the robot told to turn by that much in place
                 # swung round as it braked, into a wall 3 mm off (ipa_office_e).
                 slack = DRIVING_BAND if abs(v) > ROLLING_MPS else 1.0
-                self.turning = self.done or self._needs_turn(x, y, theta, slack)
+                self.turning = self.done or self._needs_turn(x, y, theta, slack) or (
+                    self.reverse and self._next_run is not None)  # a curve: forwards
                 continue
             break
         if self.done:
