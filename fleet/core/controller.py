@@ -35,7 +35,9 @@ most ``reverse_max_m`` long, instead of turning round.  A differential drive bac
 is the same robot driving forwards with its heading turned by pi and its speed negated:
 the controller computes the command in that mirrored frame, and the base's safety
 checks the way the robot moves (``RobotBase``).  The direction is chosen afresh at every
-stop; a leg too long to back up, and every curve, is driven forwards.
+stop; a leg too long to back up, and every curve that starts from a stop, is driven
+forwards (as ``fleet.core.trajectory`` times them).  A lane's U-turn appended while the
+robot backs up the lane is the mirrored robot's U-turn: driven backwards.
 
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
@@ -222,9 +224,6 @@ class WaypointFollower:
         k, last = self._uturn_at
         if self.index < k or self.turning:
             return  # not yet on the run into the lane's end
-        if self.reverse:
-            self._uturn_at = None  # backing up the lane: the turn is driven point-and-go
-            return
         self._uturn_at = None
         if self.index > k:
             return
@@ -447,8 +446,7 @@ class WaypointFollower:
 
     def _leg_m(self, x: float, y: float) -> float:
         """The length [m] of the straight leg from (x, y) to the next stop, through the
-        waypoints in line; infinite where a curve starts (curves are driven forwards,
-        as ``fleet.core.trajectory`` times them)."""
+        waypoints in line; infinite where a curve starts (driven forwards)."""
         if self._next_run is not None:
             return math.inf
         pts = self._xy
