@@ -287,3 +287,30 @@ def test_a_body_behind_a_robot_backing_up_stops_it_untouched(room):
     assert speeds.min() < -0.2 and not states["a"].collisions
     gap = states["a"].x - 1.4 - 0.2 - 0.15
     assert 0.0 < gap < 0.06 + 0.05
+
+
+def test_a_robot_backs_up_at_most_reverse_max_m_at_a_stretch(room):
+    """Sent 0.3 m back, then the way on appended in line (as near_end extends a lane):
+    it backs up no more than 1 m, stops, turns round and drives the rest forwards (a
+    lane appended cell by cell was swept backwards, 34 m at a stretch)."""
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig())
+    states = sim.reset(0, {"a": (2.5, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(1, np.array([[2.2, 1.0]]), tick=0)
+    backed = 0.0
+    for tick in range(800):
+        if tick == 5:
+            base.follow(2, np.array([[x, 1.0] for x in (1.9, 1.6, 1.3, 1.0, 0.7)]), tick,
+                        append=True)
+        st = states["a"]
+        command, kind = base.control(tick, st.x, st.y, st.theta, st.v, st.omega,
+                                     st.collisions, st.nearest)
+        if kind is not None:
+            assert kind == EventKind.DONE
+            break
+        states = sim.step({"a": command})
+        if command[0] < 0:
+            backed = max(backed, 2.5 - states["a"].x)
+    assert kind == EventKind.DONE and abs(states["a"].x - 0.7) <= 0.02
+    assert 0.85 < backed <= 1.0  # to the last waypoint within 1 m (0.9 m), within 2 cm
+    assert abs(abs(states["a"].theta) - np.pi) < 0.02  # turned round once, then forwards

@@ -35,9 +35,11 @@ most ``reverse_max_m`` long, instead of turning round.  A differential drive bac
 is the same robot driving forwards with its heading turned by pi and its speed negated:
 the controller computes the command in that mirrored frame, and the base's safety
 checks the way the robot moves (``RobotBase``).  The direction is chosen afresh at every
-stop; a leg too long to back up, and every curve that starts from a stop, is driven
-forwards (as ``fleet.core.trajectory`` times them).  A lane's U-turn appended while the
-robot backs up the lane is the mirrored robot's U-turn: driven backwards.
+stop; a leg too long to back up, and every curve (a lane's U-turn too), is driven
+forwards, as ``fleet.core.trajectory`` times them.  A robot backs up at most
+``reverse_max_m`` at a stretch: waypoints appended in line beyond that are driven after
+a stop and a turn round (unbounded, lanes appended one cell at a time were swept
+backwards: a third of the bundled map's path, up to 34 m at a stretch).
 
 This avoids the overshoot of pure pursuit in corners, which drove the reference
 study's robot into walls: the robot only ever moves along the segment towards a
@@ -154,6 +156,8 @@ class WaypointFollower:
         self._uturn_at: tuple[int, int] | None = None
         self.reverse = False  # backing up: driving forwards in the mirrored frame
         self._faced = -1  # the waypoint the direction was last chosen for
+        self._backed_m = 0.0  # backed up since the robot last turned round [m]
+        self._last_xy: tuple[float, float] | None = None
 
     def extend(self, points: np.ndarray, flow: tuple[int, ...] = ()) -> None:
         """Append waypoints (N, 2) [m] to the chain; ``flow`` indexes ``points``.  The
@@ -310,8 +314,9 @@ class WaypointFollower:
             # way on turned by 0.017 rad, the robot went past it, not within its 3 mm,
             # turned back to it while braking, and swung into a wall (ipa_office_e).
             bend = p.heading_tolerance_rad if k == 0 else p.straight_rad
-            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > bend:
-                break  # a stop
+            if abs(wrap_angle(math.atan2(dy, dx) - heading)) > bend or \
+                    (self.reverse and self._backed_m + s + length > p.reverse_max_m + 1e-9):
+                break  # a stop: a turn, or where a robot backing up turns round
             s += length
             if s > reach:
                 return lim.max_speed_mps
@@ -362,7 +367,10 @@ class WaypointFollower:
         """(v [m/s], omega [rad/s]) to send for pose (x, y, theta) and velocity (v, omega);
         v < 0 while the robot backs up."""
         if self.reverse:
+            if self._last_xy is not None:
+                self._backed_m += math.hypot(x - self._last_xy[0], y - self._last_xy[1])
             theta, v = theta + math.pi, -v
+        self._last_xy = (x, y)
         speed, turn = self._command(x, y, theta, v, omega)
         return (-speed if self.reverse else speed), turn
 
@@ -372,7 +380,10 @@ class WaypointFollower:
         p = self.params
         lim = p.limits
         if self._uturn_at is not None and self._run is None:
-            self._enter_uturn(x, y, v)
+            if self.reverse:
+                self._uturn_at = None  # backing up: its turns are stops, within the budget
+            else:
+                self._enter_uturn(x, y, v)
         if self._run is not None:
             tracked = self._track(x, y, theta, v)
             if tracked is not None:
@@ -394,7 +405,8 @@ class WaypointFollower:
                 # swung round as it braked, into a wall 3 mm off (ipa_office_e).
                 slack = DRIVING_BAND if abs(v) > ROLLING_MPS else 1.0
                 self.turning = self.done or self._needs_turn(x, y, theta, slack) or (
-                    self.reverse and self._next_run is not None)  # a curve: forwards
+                    self.reverse and (self._next_run is not None  # a curve: forwards
+                                      or self._over_budget(self.index, x, y)))
                 continue
             break
         if self.done:
@@ -406,6 +418,7 @@ class WaypointFollower:
             self._faced = self.index
             if self._faces_about(x, y, error):
                 self.reverse = not self.reverse
+                self._backed_m = 0.0
                 theta, v = theta + math.pi, -v
                 error = wrap_angle(error + math.pi)
         if self.turning and abs(error) <= p.heading_tolerance_rad and abs(omega) < 0.2:
@@ -441,8 +454,16 @@ class WaypointFollower:
             return False
         about = abs(error) > REVERSE_RAD
         if self.reverse and not about:
-            return self._leg_m(x, y) > limit  # too long to back up further
+            return self._backed_m + self._leg_m(x, y) > limit  # too long to back up on
         return about and (self.reverse or self._leg_m(x, y) <= limit)
+
+    def _over_budget(self, k: int, x: float, y: float) -> bool:
+        """Backing up, the robot at (x, y) would pass ``reverse_max_m`` before it reaches
+        waypoint k: it stops before it and turns round."""
+        if not self.reverse or k >= len(self._xy):
+            return False
+        tx, ty = self._xy[k]
+        return self._backed_m + math.hypot(tx - x, ty - y) > self.params.reverse_max_m + 1e-9
 
     def _leg_m(self, x: float, y: float) -> float:
         """The length [m] of the straight leg from (x, y) to the next stop, through the
@@ -503,6 +524,8 @@ class WaypointFollower:
                 return False
         elif self._turns_at(k):
             return False
+        if self._over_budget(k + 1, x, y):
+            return False  # backing up ends here
         along = ((x - tx) * dx + (y - ty) * dy) / length
         across = abs((x - tx) * dy - (y - ty) * dx) / length
         return along >= 0.0 and across <= self.params.position_tolerance_m

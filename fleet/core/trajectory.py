@@ -149,7 +149,7 @@ def _facing(heading: np.ndarray, length: np.ndarray, stop: np.ndarray,
         acc = length[k] + (0.0 if stop[k + 1] else acc)
         run[k] = acc
     facing = np.empty(n)
-    backing = False
+    backing, backed = False, 0.0  # backed: backed up since it last turned round [m]
     before = heading[0] if start is None else start
     for k in range(n):
         drive = before + (math.pi if backing else 0.0)  # the way the robot drives
@@ -157,14 +157,15 @@ def _facing(heading: np.ndarray, length: np.ndarray, stop: np.ndarray,
         if stop[k] and not (k == 0 and start is None):
             about = abs(error) > REVERSE_RAD
             if backing and not about:
-                flip = run[k] > reverse_max_m
+                flip = backed + run[k] > reverse_max_m
             else:
                 flip = about and (backing or (reverse_max_m > 0 and run[k] <= reverse_max_m))
             if flip:
-                backing = not backing
+                backing, backed = not backing, 0.0
                 error = math.remainder(error + math.pi, 2 * math.pi)
         facing[k] = before + error
         before = facing[k]
+        backed += length[k] if backing else 0.0
     return facing
 
 
