@@ -350,7 +350,8 @@ def run_agent(scenario: FleetScenario, robot: str, connect: list[str],
 
         driver = None
         if ros is not None:
-            params = BaseParams(ControllerParams(dt_s=scenario.sim.dt_s),
+            params = BaseParams(ControllerParams(dt_s=scenario.sim.dt_s,
+                                                 reverse_max_m=ros.settings.reverse_max_m),
                                 radius_m=scenario.robot_radius_m)
             driver = RosDriver(session, robot, ros, occ, params, decide, stop)
         subs = [  # (2)

@@ -47,6 +47,7 @@ def test_yaml_1_1_numbers_written_as_strings_are_numbers():
                                     "of rmw_zenoh, ros2dds"),
     ({"ros2": {"domain": 300}}, {}, "c.yaml: ros2.domain: expected int <= 232"),
     ({"ros2": {"distro": "iron"}}, {}, "choose one of humble, jazzy"),
+    ({"ros2": {"reverse_max_m": -1}}, {}, "c.yaml: ros2.reverse_max_m: expected float >= 0"),
 ])
 def test_bad_settings_name_the_file_or_flag_and_the_key(file_data, flags, message):
     with pytest.raises(ScenarioError) as caught:
