@@ -60,7 +60,11 @@ LEFT_VISIT_M = 0.005  # a robot this far from where it stood at a visit point ha
 # waypoint of its route, the pixel it was led out by, drove from there on into a wall,
 # intel_lab).
 VISIT_TOLERANCE_M = 0.003
-OFF_ANCHOR_M = 0.05  # a robot this far from its cell's anchor gets a checked lead-in
+# A robot this far from its cell's anchor has the leg to its move's first point checked
+# (and led in round a wall in the way).  At 5 cm a robot 3.8 cm off its anchor by a wall,
+# where a completion route had left it, drove its next move unchecked into the wall
+# (turtlebot3_world, a robot lost at 10 s).
+OFF_ANCHOR_M = 0.002
 WAIT_WAKE_TICKS = 5  # a robot holding for a peer asks again after this many ticks
 IDLE_WAKE_TICKS = 20  # an idle robot looks again for a way out of its peers' way
 YIELD_TICKS = 160  # waiting this long for its cells, a robot without priority steps aside
@@ -888,7 +892,9 @@ class AgentBrain:
         if np.hypot(*(here - anchor)) * fl.lattice.resolution_m <= OFF_ANCHOR_M:
             return points  # where moves start: they are checked from the anchor
         first = np.array(fl.lattice.world_to_pixel(points[0, 0], points[0, 1]), dtype=float)
-        if self._leg_ok(here, first, fl.blocked_padded):
+        # Clear with the planning margin, as the move itself: a leg clear at the bare
+        # radius grazed the wall and touched it (turtlebot3_world, a robot lost at 10 s).
+        if self._leg_ok(here, first, fl.blocked_padded, fl.clear_radius_px):
             return points
         start = self._way_out(here, self.lattice)
         target = np.zeros_like(fl.reachable)
@@ -904,11 +910,13 @@ class AgentBrain:
         return np.concatenate([self.world.to_xy(lead), points])
 
     def _leg_ok(self, here_px: np.ndarray, goal_px: np.ndarray,
-                blocked_padded: np.ndarray) -> bool:
-        """A straight move from where the robot stands to ``goal_px`` is clear at its true
-        radius, from LEAVE_PX along it (it may stand touching a wall it moves away from)."""
+                blocked_padded: np.ndarray, radius_px: float | None = None) -> bool:
+        """A straight move from where the robot stands to ``goal_px`` is clear at
+        ``radius_px`` (default its true radius), from LEAVE_PX along it (it may stand
+        touching a wall it moves away from)."""
         fl = self.world.floor
-        true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+        true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m \
+            if radius_px is None else radius_px
         gap = float(np.hypot(*(goal_px - here_px)))
         lead = here_px + (goal_px - here_px) * min(LEAVE_PX / max(gap, 1e-9), 1.0)
         return bool(segment_is_clear(blocked_padded, lead[0], lead[1], goal_px[0], goal_px[1],

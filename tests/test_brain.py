@@ -3,6 +3,8 @@ a lost body's cells."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import SMALL_MAP, shared_map
@@ -583,3 +585,27 @@ def test_a_robot_that_waited_long_with_its_last_points_given_up_holds(world):
     decision = brain.decide(EventKind.WAKE, 0, float(x), float(y), 1)
     assert not len(decision.waypoints) and decision.wake_ticks > 0
     assert not brain.visits and brain.given_up[GiveUp.NO_ROUTE] == 2
+
+
+def test_a_move_from_a_few_centimetres_off_the_anchor_by_a_wall_is_led_in(world):
+    """A robot 3.8 cm off its cell's anchor towards a wall (where a completion route
+    left it): the straight leg to its move's first point grazes the wall at the bare
+    radius, so the move is led in on the lattice, every leg clear with the planning
+    margin (unchecked, it touched the wall: turtlebot3_world, a robot lost at 10 s)."""
+    _, world = world
+    brain = AgentBrain(world, "robot_1", rank=0)
+    here = (-0.7575, 0.9416)
+    brain.state.cell = world.cell_of(-0.775, 0.975)
+    move = np.array([[-0.875, 0.775], [-1.175, 0.775]])
+    fl = world.floor
+    to_px = lambda xy: np.array(fl.lattice.world_to_pixel(xy[:, 0], xy[:, 1])).T  # noqa: E731
+    margin_px = fl.clear_radius_px
+    a, b = to_px(np.array([here, move[0]]))
+    assert not segment_is_clear(fl.blocked_padded, *a, *b, margin_px)  # the leg grazes
+    led = brain._lead_in(*here, move)
+    assert len(led) > len(move) and np.allclose(led[-2:], move)
+    route = to_px(np.vstack([here, led]))
+    lead = route[0] + (route[1] - route[0]) * min(0.25 / np.hypot(*(route[1] - route[0])), 1)
+    assert segment_is_clear(fl.blocked_padded, *lead, *route[1], margin_px - 0.1)
+    for p, q in itertools.pairwise(route[1:]):
+        assert segment_is_clear(fl.blocked_padded, *p, *q, margin_px - 0.1)
