@@ -499,7 +499,10 @@ class AgentBrain:
 
         The robot may stand closer to a wall than planning allows, even touching it
         after a bump, so this one leg is checked with its true radius from a point
-        LEAVE_PX along it: it must lead away from whatever the robot touches."""
+        LEAVE_PX along it: it must lead away from whatever the robot touches.  Pixels
+        that bring it nearer a peer standing within HELD_BY_M come last: its base holds
+        it there, and two robots 0.32 m apart, each led in towards the other first,
+        held each other for good (freiburg079, 3 robots: stalled with 19 cells left)."""
         fl = self.world.floor
         blocked_padded, reachable = lattice
         true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
@@ -510,7 +513,17 @@ class AgentBrain:
                                           left:min(c0 + search_px + 1, w)])
         goals = np.column_stack([rows + top + 0.5, cols + left + 0.5])
         gaps = np.hypot(*(goals - here_px).T)
-        for k in np.argsort(gaps)[:64]:
+        order = np.argsort(gaps)[:64]
+        held_px = HELD_BY_M / fl.lattice.resolution_m
+        peers = self._to_px(np.array([p.xy(self.world) for p in self.peers.values()
+                                      if p.cell >= 0], dtype=float).reshape(-1, 2))
+        peers = peers[np.hypot(*(peers - here_px).T) < held_px]
+        if len(peers):
+            now = np.hypot(*(peers - here_px).T).min()
+            nearer = np.hypot(*(goals[order, None, :] - peers[None]).transpose(2, 0, 1)
+                              ).min(axis=1) < now
+            order = np.concatenate([order[~nearer], order[nearer]])
+        for k in order:
             lead = here_px + (goals[k] - here_px) * min(LEAVE_PX / max(gaps[k], 1e-9), 1.0)
             if segment_is_clear(blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
                                 true_px):

@@ -609,3 +609,22 @@ def test_a_move_from_a_few_centimetres_off_the_anchor_by_a_wall_is_led_in(world)
     assert segment_is_clear(fl.blocked_padded, *lead, *route[1], margin_px - 0.1)
     for p, q in itertools.pairwise(route[1:]):
         assert segment_is_clear(fl.blocked_padded, *p, *q, margin_px - 0.1)
+
+
+def test_a_robot_beside_a_peer_is_led_out_away_from_it(world):
+    """A robot a few millimetres east of a lattice pixel's centre with a peer 0.32 m to
+    its west: the first point it is led out by does not bring it nearer the peer (led
+    in towards each other, two robots held each other for good: freiburg079, 3 robots,
+    stalled with 19 cells left)."""
+    _, world = world
+    fl = world.floor
+    start = int(np.argmax((world.grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    here = world.grid.anchors[start] + 0.5 + np.array([0.1, 0.15])  # lattice (row, col)
+    peer = here - [0.0, 0.32 / fl.lattice.resolution_m]
+    peer_xy = [float(v) for v in fl.lattice.pixel_to_world(np.array(peer[0]), np.array(peer[1]))]
+    brain = AgentBrain(world, "robot_1", rank=1)
+    alone = np.array(brain._way_out(here, brain.lattice), dtype=float) + 0.5
+    brain.peer("robot_2", world.cell_of(*peer_xy), -1, 0, *peer_xy)
+    beside = np.array(brain._way_out(here, brain.lattice), dtype=float) + 0.5
+    assert np.hypot(*(alone - peer)) < np.hypot(*(here - peer))  # the nearest: towards it
+    assert np.hypot(*(beside - peer)) >= np.hypot(*(here - peer))
