@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import write_map
 
+from fleet.core.controller import ControllerParams
 from fleet.core.cornering import (
     ANGULAR_SHARE,
     CORNER_CUT_M,
@@ -27,7 +28,7 @@ from fleet.core.footprint import blocked_with_border
 from fleet.core.geometry import _point_segment_dist2, segment_is_clear
 from fleet.core.kinematics import DriveLimits
 from fleet.core.maps import FREE, OCCUPIED, load_map
-from fleet.core.robot_base import EventKind, RobotBase
+from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.core.trajectory import STRAIGHT_RAD, timed_trajectory
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 
@@ -57,13 +58,14 @@ def recorded_control(rows: list, base: RobotBase, tick: int, st) -> tuple:
     return base.control(tick, st.x, st.y, st.theta, st.v, st.omega, st.collisions, st.nearest)
 
 
-def drive(room, route: np.ndarray, flow: tuple[int, ...], tolerance_m: float = 0.0):
+def drive(room, route: np.ndarray, flow: tuple[int, ...], tolerance_m: float = 0.0,
+          reverse_max_m: float = 0.0):
     """Rows (t, x, y, theta, v, on a curve) of one robot base driving ``route`` from its
     start."""
     sim = Simulator(room, {"a": SimRobot()}, SimConfig())
     d = route[1] - route[0]
     states = sim.reset(0, {"a": (route[0, 0], route[0, 1], math.atan2(d[1], d[0]))})
-    base = RobotBase()
+    base = RobotBase(BaseParams(ControllerParams(reverse_max_m=reverse_max_m)))
     base.follow(1, route[1:], 0, flow=tuple(k - 1 for k in flow), tolerance_m=tolerance_m)
     rows = []
     for tick in range(20_000):
@@ -337,12 +339,12 @@ def test_fleet_plans_timing_backs_up_where_the_base_does(room):
     both up instead of turning round, and the timing `fleet plan` uses does the same,
     within 5 % of the drive (turning round each time: 5 s slower)."""
     route = np.array([[1.0, 1.0], [2.5, 1.0], [1.9, 1.0], [1.9, 1.6], [2.8, 1.6], [2.3, 1.6]])
-    driven = drive(room, route, ())
+    driven = drive(room, route, (), reverse_max_m=1.0)
     assert driven[:, 4].min() < -0.25  # it backed up
     turned = np.abs(np.angle(np.exp(1j * np.diff(driven[:, 3])))).sum()
     assert turned == pytest.approx(np.pi, abs=0.05)  # two quarter turns, no turning round
-    timed = timed_trajectory(route, DriveLimits())
+    timed = timed_trajectory(route, DriveLimits(), reverse_max_m=1.0)
     assert timed[-1, 0] == pytest.approx(driven[-1, 0], rel=0.05)
     assert np.abs(np.angle(np.exp(1j * np.diff(timed[:, 3])))).sum() == pytest.approx(np.pi)
-    round_each_time = timed_trajectory(route, DriveLimits(), reverse_max_m=0.0)
+    round_each_time = timed_trajectory(route, DriveLimits())  # the default: forwards
     assert round_each_time[-1, 0] > timed[-1, 0] + 4.5

@@ -230,15 +230,17 @@ def test_a_body_driving_alongside_does_not_hold_the_robot():
     assert not base.holds(0.0, 0.3, (0.3, 0.6), ((0.3, 0.6),))
 
 
-def back_up(room, goal_x: float, reverse_max_m: float | None = None,
+BACKING = ControllerParams(reverse_max_m=1.0)  # backing up is off by default
+
+
+def back_up(room, goal_x: float, reverse_max_m: float = 1.0,
             people: tuple[MovingObstacle, ...] = ()):
     """A robot at (2.5, 1.0) facing +x is sent to (goal_x, 1.0) behind it; (events,
     states, the speeds it drove at [m/s], the heading it turned through [rad])."""
     sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=people))
     sim.reset(0, {"a": (2.5, 1.0, 0.0)})
-    params = BaseParams(stuck_ticks=40) if reverse_max_m is None else \
-        BaseParams(ControllerParams(reverse_max_m=reverse_max_m), stuck_ticks=40)
-    base = RobotBase(params)
+    base = RobotBase(BaseParams(ControllerParams(reverse_max_m=reverse_max_m),
+                                stuck_ticks=40))
     base.follow(1, np.array([[goal_x, 1.0]]), tick=0)
     events, speeds, turned = [], [], 0.0
     states = sim.snapshot()
@@ -269,11 +271,13 @@ def test_a_short_way_back_is_backed_up_instead_of_turning_round(room):
 
 
 def test_a_long_way_back_is_driven_forwards(room):
-    """Farther behind than ``reverse_max_m`` (1 m): the robot turns round."""
+    """Farther behind than ``reverse_max_m`` (1 m): the robot turns round; so it does
+    by default (0: never backs up)."""
     events, states, speeds, turned = back_up(room, 1.2)
     assert [k for _, k in events] == [EventKind.DONE]
     assert speeds.min() >= 0.0 and turned > np.pi - 0.02
     assert abs(abs(states["a"].theta) - np.pi) < 0.02
+    assert ControllerParams().reverse_max_m == 0.0
 
 
 def test_a_body_behind_a_robot_backing_up_stops_it_untouched(room):
@@ -295,7 +299,7 @@ def test_a_robot_backs_up_at_most_reverse_max_m_at_a_stretch(room):
     lane appended cell by cell was swept backwards, 34 m at a stretch)."""
     sim = Simulator(room, {"a": SimRobot()}, SimConfig())
     states = sim.reset(0, {"a": (2.5, 1.0, 0.0)})
-    base = RobotBase()
+    base = RobotBase(BaseParams(BACKING))
     base.follow(1, np.array([[2.2, 1.0]]), tick=0)
     backed = 0.0
     for tick in range(800):

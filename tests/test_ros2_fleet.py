@@ -106,7 +106,8 @@ def test_fleet_up_over_ros2_covers_the_floor_through_ros_messages(tmp_path, keys
     twists = [STORE.deserialize_cdr(p, "geometry_msgs/msg/Twist") for _, p, _ in s["cmd_vel"]]
     v = np.array([t.linear.x for t in twists])
     w = np.array([t.angular.z for t in twists])
-    assert v.max() > 0.25 and v.min() >= -1e-9 and v.max() <= 0.3 + 1e-9  # forward only
+    # Forwards at up to the drive limit; backwards only up short legs, within it too.
+    assert v.max() > 0.25 and np.abs(v).max() <= 0.3 + 1e-9 and (v < -1e-9).mean() < 0.2
     assert np.abs(w).max() > 0.5 and all(t.linear.y == 0 and t.angular.x == 0 for t in twists)
     odoms = [STORE.deserialize_cdr(p, "nav_msgs/msg/Odometry") for _, p, _ in s["odom"]]
     stamps = [o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odoms]

@@ -118,14 +118,14 @@ class Ros2Settings(Settings):
     and ``cmd_vel`` under the namespace ``/<robot id>``, on zenoh keys as ``keys`` maps
     them (``fleet.ros2.keys``), with the type hashes of ``distro``; ``cmd_vel_stamped``:
     the robots take TwistStamped rather than Twist; ``reverse_max_m``: legs behind a
-    robot up to this long are backed up (``fleet.core.controller``; 0 for robots whose
-    scan does not see behind them)."""
+    robot up to this long are backed up (``fleet.core.controller``; 0, the default:
+    never, as for robots whose scan does not see behind them)."""
 
     keys: RosKeys = RosKeys.RMW_ZENOH
     domain: Annotated[int, msgspec.Meta(ge=0, le=232)] = 0
     distro: RosDistro = RosDistro.JAZZY
     cmd_vel_stamped: bool = False
-    reverse_max_m: Annotated[float, msgspec.Meta(ge=0, le=10)] = 1.0
+    reverse_max_m: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
 
 
 class RunChoices(Settings):
