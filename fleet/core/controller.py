@@ -94,6 +94,20 @@ ROLLING_MPS = 0.05
 REVERSE_RAD = 2.0
 
 
+def turns_about(error: float, backing: bool, backed_m: float, leg_m: float,
+                limit_m: float) -> bool:
+    """At a stop, turning by ``error`` [rad] onto a leg of ``leg_m`` [m]: whether to
+    change between driving forwards and backing up (``backing``, ``backed_m`` [m] so
+    far).  Backing up where the turn is above REVERSE_RAD and the leg at most
+    ``limit_m``, and no farther than ``limit_m`` at a stretch; forwards otherwise."""
+    if limit_m <= 0 and not backing:
+        return False
+    about = abs(error) > REVERSE_RAD
+    if backing and not about:
+        return backed_m + leg_m > limit_m  # too long to back up on
+    return about and (backing or leg_m <= limit_m)
+
+
 @dataclass
 class _Run:
     """A leg being driven as a curve: its first and last waypoint (both stops) and the
@@ -453,11 +467,8 @@ class WaypointFollower:
         is longer, or the way on lies ahead of the robot's front."""
         limit = self.params.reverse_max_m
         if limit <= 0 and not self.reverse:
-            return False
-        about = abs(error) > REVERSE_RAD
-        if self.reverse and not about:
-            return self._backed_m + self._leg_m(x, y) > limit  # too long to back up on
-        return about and (self.reverse or self._leg_m(x, y) <= limit)
+            return False  # off: no leg to measure
+        return turns_about(error, self.reverse, self._backed_m, self._leg_m(x, y), limit)
 
     def _over_budget(self, k: int, x: float, y: float) -> bool:
         """Backing up, the robot at (x, y) would pass ``reverse_max_m`` before it reaches

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from fleet.core.controller import REVERSE_RAD, ControllerParams
+from fleet.core.controller import ControllerParams, turns_about
 from fleet.core.cornering import Curve, route_curves
 from fleet.core.kinematics import DriveLimits
 
@@ -139,7 +139,7 @@ def _facing(heading: np.ndarray, length: np.ndarray, stop: np.ndarray,
             reverse_max_m: float, start: float | None) -> np.ndarray:
     """The robot's heading [rad] along each segment (unwrapped: its differences are the
     turns), for segments of ``heading`` [rad] and ``length`` [m] with ``stop`` per
-    vertex: at each stop the base's rule (``WaypointFollower._faces_about``) chooses
+    vertex: at each stop the base's rule (``fleet.core.controller.turns_about``) chooses
     between driving on forwards and backing up the straight run to the next stop.
     ``start``: the heading it stands at first [rad]; None: along the first segment."""
     n = len(heading)
@@ -154,15 +154,10 @@ def _facing(heading: np.ndarray, length: np.ndarray, stop: np.ndarray,
     for k in range(n):
         drive = before + (math.pi if backing else 0.0)  # the way the robot drives
         error = math.remainder(heading[k] - drive, 2 * math.pi)
-        if stop[k] and not (k == 0 and start is None):
-            about = abs(error) > REVERSE_RAD
-            if backing and not about:
-                flip = backed + run[k] > reverse_max_m
-            else:
-                flip = about and (backing or (reverse_max_m > 0 and run[k] <= reverse_max_m))
-            if flip:
-                backing, backed = not backing, 0.0
-                error = math.remainder(error + math.pi, 2 * math.pi)
+        if stop[k] and not (k == 0 and start is None) and \
+                turns_about(error, backing, backed, run[k], reverse_max_m):
+            backing, backed = not backing, 0.0
+            error = math.remainder(error + math.pi, 2 * math.pi)
         facing[k] = before + error
         before = facing[k]
         backed += length[k] if backing else 0.0
