@@ -318,3 +318,71 @@ def test_a_robot_backs_up_at_most_reverse_max_m_at_a_stretch(room):
     assert kind == EventKind.DONE and abs(states["a"].x - 0.7) <= 0.02
     assert 0.85 < backed <= 1.0  # to the last waypoint within 1 m (0.9 m), within 2 cm
     assert abs(abs(states["a"].theta) - np.pi) < 0.02  # turned round once, then forwards
+
+
+def collision_course(robot_xy, way_rad: float, bearing_deg: float, robot_mps: float,
+                     person_mps: float, meet_s: float) -> MovingObstacle:
+    """A person (0.2 m) who walks straight at a robot driving at ``robot_mps`` along
+    ``way_rad`` from ``robot_xy``: it stays at ``bearing_deg`` off the robot's way (a
+    constant bearing) and would touch it after ``meet_s`` [s]."""
+    b = way_rad + np.radians(bearing_deg)
+    cos_b = np.cos(np.radians(bearing_deg))
+    closing = robot_mps * cos_b + np.sqrt((robot_mps * cos_b) ** 2 - robot_mps ** 2
+                                          + person_mps ** 2)  # [m/s]
+    way = np.array([np.cos(way_rad), np.sin(way_rad)])
+    sight = np.array([np.cos(b), np.sin(b)])
+    walk = robot_mps * way - closing * sight  # the person's velocity [m/s]
+    start = np.asarray(robot_xy) + sight * (0.35 + closing * meet_s)
+    end = start + walk / person_mps * 3.0
+    return MovingObstacle(0.2, (tuple(start), tuple(end)), person_mps)
+
+
+@pytest.mark.parametrize("bearing_deg", [62, 70, 78, 85])
+def test_a_person_walking_at_the_robot_from_the_side_is_never_touched(room, bearing_deg):
+    """A person walks at the robot from 62-85 degrees off its way, the robot ahead of
+    them: the base held only for bodies whose way crosses its own, as a robot base
+    does, and drove into the person at 70-85 degrees (a person does not hold)."""
+    person = collision_course((0.6, 1.0), 0.0, bearing_deg, 0.3, 0.4, 4.0)
+    sim = Simulator(room, {"a": SimRobot()}, SimConfig(obstacles=(person,)))
+    sim.reset(0, {"a": (0.6, 1.0, 0.0)})
+    base = RobotBase()
+    base.follow(1, np.array([[5.5, 1.0]]), tick=0)
+    events, _ = drive(sim, {"a": base}, 600)
+    assert not sim.collisions
+    assert [k for _, _, k in events] == [EventKind.DONE]
+
+
+@pytest.mark.parametrize("bearing_deg", [-75, 62, 75])
+def test_a_person_walking_at_a_robot_backing_up_is_never_touched(room, bearing_deg):
+    """The same while the robot backs up: a person walking at a backing robot from 60
+    degrees touched it (the bundled map, two people crossing it)."""
+    person = collision_course((2.5, 1.0), np.pi, bearing_deg, 0.3, 0.4, 2.0)
+    _, states, speeds, _ = back_up(room, 1.6, people=(person,))
+    assert not states["a"].collisions
+    assert speeds.min() < -0.1  # it did back up
+
+
+@pytest.mark.parametrize("brakes", [False, True])
+def test_a_peer_off_to_the_side_that_brakes_for_the_robot_is_not_held_for(brakes):
+    """A body 75 degrees off the robot's way (the robot speeding up at 0.1 m/s) comes
+    at it at 0.3 m/s, the robot ahead of it: one that keeps its speed (a person) holds
+    the robot; one that brakes hard (a base holding for this robot) does not, so two
+    robots do not both stop where one would have passed."""
+    base = RobotBase()
+    base.follow(1, np.array([[9.0, 0.0]]), tick=0)
+    dt, decel = 0.05, base.params.controller.limits.max_accel_mps2
+    b = np.radians(75)
+    sight = np.array([np.cos(b), np.sin(b)])
+    closing = 0.1 * np.cos(b) + np.sqrt((0.1 * np.cos(b)) ** 2 - 0.1 ** 2 + 0.3 ** 2)
+    walk = np.array([0.1, 0.0]) - closing * sight  # 0.3 m/s, straight at the robot
+    body = sight * 0.48  # its centre, from the robot's [m]
+    commands = []
+    for tick in range(4):
+        offset = body - sight * 0.15  # the reading: the surface facing the robot
+        command, _ = base.control(tick, 0.005 * tick, 0.0, 0.0, 0.1, 0.0, 0, None,
+                                  (tuple(offset),))
+        commands.append(command[0])
+        speed = 0.3 - (decel * dt * (tick + 1) if brakes else 0.0)
+        body = body + (walk * speed / 0.3 - [0.1, 0.0]) * dt
+    assert commands[0] > 0.0
+    assert (commands[3] > 0.0) == brakes

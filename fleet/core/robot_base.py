@@ -9,8 +9,9 @@ safety, and reports what happened:
 * ``BLOCKED``: a body has held the robot (``holds``: one ahead, +-60 degrees, its
   surface closer than the guard plus the robot's braking distance plus what the body
   closes in while the robot stops; one off to the side whose way crosses the robot's
-  within its stopping time; or one in front, +-90 degrees, touching-close) for
-  longer than ``stuck_ticks``; the route is dropped;
+  within its stopping time, unless it holds for the robot (``_yields``); or one in
+  front, +-90 degrees, touching-close) for longer than ``stuck_ticks``; the route is
+  dropped;
 * ``STUCK``: no progress along the route (towards its current waypoint) for
   ``stuck_ticks``; the route is dropped;
 * ``BUMPED``: the robot touched something while following a route; the route is dropped;
@@ -46,6 +47,8 @@ JUMP_M = 0.1  # a reading that moved farther than this in a tick is another body
 CROSS_GAP_M = 0.03  # a body off to the side holds the robot if it would come this close [m]
 CROSS_AHEAD_S = 0.5  # ... within this and the robot's stopping time [s]
 CROSS_MOVING_MPS = 0.05  # ... and moves at least this fast [m/s]
+# A body that brakes this hard (a share of the drive's deceleration) is taken to hold.
+YIELDING_DECEL_SHARE = 0.4
 # A base told to go on with a route it no longer has asks again this many ticks later:
 # the route the agent meant was lost (with a router that died, a paced run), and an
 # answer of news with "go on" left a robot standing for good while its peers waited
@@ -99,6 +102,9 @@ class RobotBase:
     lookahead_m: float = 0.0  # report NEAR_END this close to the route's end [m]; 0: never
     readings: tuple[tuple[float, float], ...] = ()  # this tick's body offsets [m]
     last_readings: tuple[tuple[float, float], ...] = ()  # the previous tick's
+    older_readings: tuple[tuple[float, float], ...] = ()  # two ticks ago
+    last_velocity: tuple[float, float] = (0.0, 0.0)  # the robot's a tick ago [m/s, map]
+    velocity: tuple[float, float] = (0.0, 0.0)  # this tick's
     readings_tick: int = -1
 
     def follow(self, route_id: int, waypoints: np.ndarray, tick: int, wake_ticks: int = 0,
@@ -170,17 +176,18 @@ class RobotBase:
             else:
                 approach = max((math.hypot(px, py) - d) / dt - v * along, 0.0)
         if along <= math.cos(AHEAD_RAD):
-            return bool(before) and self._crossing(theta, v, offset, (px, py), stop_s)
+            return bool(before) and self._crossing(theta, v, offset, (px, py), stop_s,
+                                                   self._older(px, py))
         braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * dt
         return bool(d < p.radius_m + p.guard_m + braking + approach * stop_s)
 
     def _crossing(self, theta: float, v: float, offset: tuple[float, float],
-                  before: tuple[float, float], stop_s: float) -> bool:
+                  before: tuple[float, float], stop_s: float,
+                  older: tuple[float, float] | None = None) -> bool:
         """A moving body off to the side (its surface at ``offset`` [m], ``before`` a
-        tick ago) holds the robot if, both going on as they go, it would come within
-        CROSS_GAP_M of touching before the robot could stop (in ``stop_s`` [s]), and the
-        robot is off to the side for it too (a robot that has this one ahead holds for
-        it instead).
+        tick ago, ``older`` two ticks ago) holds the robot if, both going on as they go,
+        it would come within CROSS_GAP_M of touching before the robot could stop (in
+        ``stop_s`` [s]), unless it holds for the robot (``_yields``).
         Two robots whose routes crossed at 28-50 degrees each saw the other off to the
         side until they touched (turtlebot3_world, two robots in the completion)."""
         p = self.params
@@ -190,13 +197,52 @@ class RobotBase:
         bx, by = ux + v * math.cos(theta), uy + v * math.sin(theta)  # the body's own
         if math.hypot(bx, by) < CROSS_MOVING_MPS:
             return False
-        if math.cos(math.atan2(-dy, -dx) - math.atan2(by, bx)) > math.cos(AHEAD_RAD):
+        if self._yields(theta, v, offset, (bx, by), before, older):
             return False
         closing2 = ux * ux + uy * uy
         if closing2 < 1e-12:  # it keeps its distance (it drives alongside)
             return False
         t = min(max(-(dx * ux + dy * uy) / closing2, 0.0), stop_s + CROSS_AHEAD_S)
         return math.hypot(dx + ux * t, dy + uy * t) < p.radius_m + CROSS_GAP_M
+
+    def _yields(self, theta: float, v: float, offset: tuple[float, float],
+                body_v: tuple[float, float], before: tuple[float, float],
+                older: tuple[float, float] | None) -> bool:
+        """The body off to the side, moving at ``body_v`` [m/s] with the robot ahead of
+        it (+-60 degrees), is taken to hold for the robot, as a robot base does
+        (``holds``): while it is farther than where a base would hold (its guard, its
+        braking distance, what this robot closes in while it stops, and a tick), or
+        once it brakes.  A person keeps walking, and is held for: one walking at a
+        backing robot from 60 degrees touched it (the bundled map, two people), and a
+        person walking at a robot from 70-85 degrees did."""
+        p = self.params
+        limits = p.controller.limits
+        dt = p.controller.dt_s
+        dx, dy = offset
+        bx, by = body_v
+        if math.cos(math.atan2(-dy, -dx) - math.atan2(by, bx)) <= math.cos(AHEAD_RAD):
+            return False  # the robot is off to its side too: it does not hold
+        speed = math.hypot(bx, by)
+        closing = max(v * math.cos(math.atan2(dy, dx) - theta), 0.0)
+        holds_within = (p.radius_m + p.guard_m + speed * speed / (2 * limits.max_accel_mps2)
+                        + speed * dt + closing * (speed / limits.max_accel_mps2 + dt)
+                        + (speed + closing) * dt)
+        if math.hypot(dx, dy) > holds_within:
+            return True
+        if older is None:
+            return False
+        (px, py), (ox, oy) = before, older
+        was_x = (px - ox) / dt + self.last_velocity[0]
+        was_y = (py - oy) / dt + self.last_velocity[1]
+        return math.hypot(was_x, was_y) - speed >= \
+            YIELDING_DECEL_SHARE * limits.max_accel_mps2 * dt
+
+    def _older(self, px: float, py: float) -> tuple[float, float] | None:
+        """The reading two ticks ago of the body read at (px, py) a tick ago, if any."""
+        if not self.older_readings:
+            return None
+        ox, oy = min(self.older_readings, key=lambda b: math.hypot(b[0] - px, b[1] - py))
+        return (ox, oy) if math.hypot(ox - px, oy - py) < JUMP_M else None
 
     def _held(self, theta: float, v: float) -> bool:
         return any(self.holds(theta, v, b, self.last_readings) for b in self.readings)
@@ -217,8 +263,10 @@ class RobotBase:
         bumped = collisions > self.bumps
         self.bumps = collisions
         if tick != self.readings_tick:  # a new tick (control may run twice in one)
-            self.last_readings, self.readings_tick = self.readings, tick
+            self.older_readings, self.last_readings = self.last_readings, self.readings
+            self.last_velocity, self.readings_tick = self.velocity, tick
             self.readings = bodies or ((near,) if near is not None else ())
+            self.velocity = (v * math.cos(theta), v * math.sin(theta))
         if self.follower is None:
             if self.wake_tick is not None and tick >= self.wake_tick:
                 self.wake_tick = None
