@@ -9,7 +9,7 @@ the test suite checks); the same loop and policy as `fleet up` run the fleet.  P
 one markdown row: completed, makespan [sim s], coverage of the footprint-reachable floor
 recomputed by the tests' checker (pixel centres), on the 1 cm grid, and the contacts
 with the people, the walls and between robots (the simulator stops a robot at contact;
-people wait rather than walk into a robot).
+people keep clear of robots, wait for one in their way and then walk round it).
 """
 
 from __future__ import annotations

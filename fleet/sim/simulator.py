@@ -4,8 +4,9 @@ Each step (fixed dt, default 50 ms) does, in this order:
 
 1. faults that are due: a stalled robot ignores its commands and stands still, a dead
    one stops for good (its body stays where it died, an obstacle for the others);
-2. scripted moving obstacles advance along their waypoints (one that would touch a
-   robot waits);
+2. scripted moving obstacles (people) advance along their waypoints, 2 cm clear of
+   every robot; one with a robot in its way waits, and after 3 s walks round it
+   (``fleet.sim.people``);
 3. robots, in id order, turn their command into a velocity within their limits
    (``fleet.core.kinematics``) and move along the exact arc, checked as a chord inflated by
    the arc's sagitta.  A motion that would overlap a wall (pixel squares, outside the
@@ -39,6 +40,7 @@ from fleet.core.maps import OccupancyMap
 from fleet.core.robot_base import AHEAD_RAD
 from fleet.sim.lidar import LidarSpec, scan
 from fleet.sim.motion import HIT_NONE, HIT_WALL, move_robots, sense_bodies, wall_clear
+from fleet.sim.people import PERSONAL_GAP_M, Walker, WalkerWay, touching, walk
 
 CONTACT_GAP_M = 1e-4  # a stopped robot keeps this much air to what it touched
 NEAR_RANGE_M = 1.0  # robots sense the nearest other body within this range (proximity)
@@ -54,8 +56,9 @@ class SimRobot:
 
 @dataclass(frozen=True)
 class MovingObstacle:
-    """A disc that appears at ``appear_s`` [s] and moves along ``waypoints`` [m] at
-    ``speed_mps`` [m/s], back to the start when ``loop``; one waypoint: it just appears."""
+    """A disc (a person) that appears at ``appear_s`` [s] and walks along ``waypoints``
+    [m] at ``speed_mps`` [m/s], back to the start when ``loop``, round robots in its way
+    (``fleet.sim.people``); one waypoint: it just appears."""
 
     radius_m: float
     waypoints: tuple[tuple[float, float], ...]
@@ -125,13 +128,6 @@ class Collision:
     with_what: str  # "wall", a robot id or "obstacle <n>"
 
 
-def _path_point(waypoints: np.ndarray, cumulative: np.ndarray, s: float) -> np.ndarray:
-    k = int(np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(waypoints) - 2))
-    seg = cumulative[k + 1] - cumulative[k]
-    frac = 0.0 if seg <= 0 else (s - cumulative[k]) / seg
-    return waypoints[k] + min(max(frac, 0.0), 1.0) * (waypoints[k + 1] - waypoints[k])
-
-
 class Simulator:
     """Deterministic kinematic world of circular robots on an occupancy map."""
 
@@ -154,15 +150,14 @@ class Simulator:
         self.collisions: list[Collision] = []
         self.t = 0.0
         self._rng = np.random.default_rng(0)
-        self._obstacle_s = np.zeros(len(self.config.obstacles))
-        self._obstacle_on = np.zeros(len(self.config.obstacles), dtype=bool)
+        self._walkers = [Walker() for _ in self.config.obstacles]
         self._obstacles_now: list[tuple[str, float, float, float]] = []  # this step's
         self._radius = {rid: spec.radius_m for rid, spec in self.robots.items()}
         self._radii = np.array([spec.radius_m for spec in self.robots.values()])
         self._limits = np.array([(s.limits.max_speed_mps, s.limits.max_turn_rate_rps,
                                   s.limits.max_accel_mps2, s.limits.max_angular_accel_rps2)
                                  for s in self.robots.values()], dtype=float).reshape(-1, 4)
-        self._paths = []
+        self._ways = []
         for ob in self.config.obstacles:
             pts = np.asarray(ob.waypoints, dtype=float).reshape(-1, 2)
             if ob.loop and len(pts) > 1:
@@ -170,7 +165,7 @@ class Simulator:
             if len(pts) == 1:
                 pts = np.vstack([pts, pts])
             cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
-            self._paths.append((pts, cum))
+            self._ways.append(WalkerWay(pts, cum, ob.loop))
 
     # -- geometry ---------------------------------------------------------------------
     def pose_is_free(self, x: float, y: float, radius_m: float) -> bool:
@@ -180,12 +175,10 @@ class Simulator:
 
     def obstacle_positions(self) -> list[tuple[int, np.ndarray, float]]:
         """(index, centre [m], radius [m]) of the moving obstacles present now."""
-        out = []
-        for i, ob in enumerate(self.config.obstacles):
-            if self._obstacle_on[i]:
-                pts, cum = self._paths[i]
-                out.append((i, _path_point(pts, cum, self._obstacle_s[i]), ob.radius_m))
-        return out
+        return [(i, walker.xy.copy(), ob.radius_m)
+                for i, (walker, ob) in enumerate(zip(self._walkers, self.config.obstacles,
+                                                     strict=True))
+                if walker.xy is not None]
 
     def _bodies_except(self, robot_id: str) -> list[tuple[str, float, float, float]]:
         """(name, x [m], y [m], radius [m]) of every other body present now: the robots
@@ -203,8 +196,7 @@ class Simulator:
         self._rng = np.random.default_rng(seed)
         self.t = 0.0
         self.collisions = []
-        self._obstacle_s[:] = 0.0
-        self._obstacle_on[:] = False
+        self._walkers = [Walker() for _ in self.config.obstacles]
         self.states = {}
         for rid in self.robots:
             x, y, theta = (float(v) for v in starts[rid])
@@ -287,25 +279,17 @@ class Simulator:
             st.odom = integrate_pose(*st.odom, vo, wo, dt)
 
     def _update_obstacles(self, dt: float) -> None:
-        for i, ob in enumerate(self.config.obstacles):
-            pts, cum = self._paths[i]
-            if not self._obstacle_on[i]:
-                if self.t + dt < ob.appear_s:
-                    continue
-                s_new = 0.0
-            else:
-                s_new = self._obstacle_s[i] + ob.speed_mps * dt
-                if ob.loop and cum[-1] > 0:
-                    s_new %= cum[-1]
-                s_new = min(s_new, cum[-1])
-            centre = _path_point(pts, cum, s_new)
-            touching = any(math.hypot(st.x - centre[0], st.y - centre[1])
-                           < ob.radius_m + self.robots[rid].radius_m + CONTACT_GAP_M
-                           for rid, st in self.states.items())
-            if touching:
-                continue  # wait (or do not appear yet) rather than push into a robot
-            self._obstacle_s[i] = s_new
-            self._obstacle_on[i] = True
+        robots = np.array([(st.x, st.y, self._radius[rid]) for rid, st in self.states.items()],
+                          dtype=float).reshape(-1, 3)
+        for walker, way, ob in zip(self._walkers, self._ways, self.config.obstacles,
+                                   strict=True):
+            if walker.xy is None:
+                start = way.point(0.0)
+                if self.t + dt >= ob.appear_s and \
+                        touching(start, ob.radius_m, robots, PERSONAL_GAP_M) < 0:
+                    walker.xy = start  # not onto a robot: it appears once that has left
+                continue
+            walk(walker, way, ob.radius_m, ob.speed_mps, robots, dt, self.pose_is_free)
         self._obstacles_now = [(f"obstacle {i}", float(c[0]), float(c[1]), r)
                                for i, c, r in self.obstacle_positions()]
 
