@@ -346,5 +346,6 @@ def test_fleet_plans_timing_backs_up_where_the_base_does(room):
     timed = timed_trajectory(route, DriveLimits(), reverse_max_m=1.0)
     assert timed[-1, 0] == pytest.approx(driven[-1, 0], rel=0.05)
     assert np.abs(np.angle(np.exp(1j * np.diff(timed[:, 3])))).sum() == pytest.approx(np.pi)
-    round_each_time = timed_trajectory(route, DriveLimits())  # the default: forwards
+    assert timed_trajectory(route, DriveLimits())[-1, 0] == timed[-1, 0]  # the default
+    round_each_time = timed_trajectory(route, DriveLimits(), reverse_max_m=0.0)
     assert round_each_time[-1, 0] > timed[-1, 0] + 4.5

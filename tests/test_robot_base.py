@@ -230,7 +230,7 @@ def test_a_body_driving_alongside_does_not_hold_the_robot():
     assert not base.holds(0.0, 0.3, (0.3, 0.6), ((0.3, 0.6),))
 
 
-BACKING = ControllerParams(reverse_max_m=1.0)  # backing up is off by default
+BACKING = ControllerParams(reverse_max_m=1.0)  # the default, spelt out
 
 
 def back_up(room, goal_x: float, reverse_max_m: float = 1.0,
@@ -271,13 +271,13 @@ def test_a_short_way_back_is_backed_up_instead_of_turning_round(room):
 
 
 def test_a_long_way_back_is_driven_forwards(room):
-    """Farther behind than ``reverse_max_m`` (1 m): the robot turns round; so it does
-    by default (0: never backs up)."""
+    """Farther behind than ``reverse_max_m`` (1 m, the default): the robot turns
+    round."""
     events, states, speeds, turned = back_up(room, 1.2)
     assert [k for _, k in events] == [EventKind.DONE]
     assert speeds.min() >= 0.0 and turned > np.pi - 0.02
     assert abs(abs(states["a"].theta) - np.pi) < 0.02
-    assert ControllerParams().reverse_max_m == 0.0
+    assert ControllerParams().reverse_max_m == 1.0
 
 
 def test_a_body_behind_a_robot_backing_up_stops_it_untouched(room):
