@@ -66,12 +66,17 @@ class Walker:
     side: float = 0.0  # walking round a robot: +1 anticlockwise, -1 clockwise; 0: not yet
 
 
+def _gaps(xy: np.ndarray, radius_m: float, robots: np.ndarray) -> np.ndarray:
+    """The air [m] between a disk of ``radius_m`` at ``xy`` and each robot (x, y, r)."""
+    return np.hypot(robots[:, 0] - xy[0], robots[:, 1] - xy[1]) - robots[:, 2] - radius_m
+
+
 def touching(xy: np.ndarray, radius_m: float, robots: np.ndarray, gap_m: float) -> int:
     """Index of the nearest robot (rows x, y, radius [m]) within ``gap_m`` of a disk of
     ``radius_m`` at ``xy``, or -1."""
     if not len(robots):
         return -1
-    gaps = np.hypot(robots[:, 0] - xy[0], robots[:, 1] - xy[1]) - robots[:, 2] - radius_m
+    gaps = _gaps(xy, radius_m, robots)
     k = int(np.argmin(gaps))
     return k if gaps[k] < gap_m else -1
 
@@ -81,9 +86,8 @@ def keeps_clear(xy: np.ndarray, q: np.ndarray, radius_m: float, robots: np.ndarr
     has come closer, does not bring the person nearer it."""
     if not len(robots):
         return True
-    def gaps(p: np.ndarray) -> np.ndarray:
-        return np.hypot(robots[:, 0] - p[0], robots[:, 1] - p[1]) - robots[:, 2] - radius_m
-    return bool((gaps(q) >= np.minimum(gaps(xy), PERSONAL_GAP_M) - 1e-9).all())
+    now = np.minimum(_gaps(xy, radius_m, robots), PERSONAL_GAP_M)
+    return bool((_gaps(q, radius_m, robots) >= now - 1e-9).all())
 
 
 def walk(walker: Walker, way: WalkerWay, radius_m: float, speed_mps: float,
