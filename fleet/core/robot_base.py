@@ -178,8 +178,16 @@ class RobotBase:
         if along <= math.cos(AHEAD_RAD):
             return bool(before) and self._crossing(theta, v, offset, (px, py), stop_s,
                                                    self._older(px, py))
-        braking = v * v / (2 * limits.max_accel_mps2) + abs(v) * dt
-        return bool(d < p.radius_m + p.guard_m + braking + approach * stop_s)
+        return bool(d < self._hold_distance(abs(v), approach))
+
+    def _hold_distance(self, speed: float, approach: float) -> float:
+        """How near [m] a body's surface may come to the centre of a base driving at
+        ``speed`` [m/s] before it holds: its radius, the guard and its braking distance,
+        and what a body closing in at ``approach`` [m/s] covers while it stops."""
+        p = self.params
+        a, dt = p.controller.limits.max_accel_mps2, p.controller.dt_s
+        braking = speed * speed / (2 * a) + speed * dt
+        return p.radius_m + p.guard_m + braking + approach * (speed / a + dt)
 
     def _crossing(self, theta: float, v: float, offset: tuple[float, float],
                   before: tuple[float, float], stop_s: float,
@@ -215,19 +223,15 @@ class RobotBase:
         once it brakes.  A person keeps walking, and is held for: one walking at a
         backing robot from 60 degrees touched it (the bundled map, two people), and a
         person walking at a robot from 70-85 degrees did."""
-        p = self.params
-        limits = p.controller.limits
-        dt = p.controller.dt_s
+        limits = self.params.controller.limits
+        dt = self.params.controller.dt_s
         dx, dy = offset
         bx, by = body_v
         if math.cos(math.atan2(-dy, -dx) - math.atan2(by, bx)) <= math.cos(AHEAD_RAD):
             return False  # the robot is off to its side too: it does not hold
         speed = math.hypot(bx, by)
         closing = max(v * math.cos(math.atan2(dy, dx) - theta), 0.0)
-        holds_within = (p.radius_m + p.guard_m + speed * speed / (2 * limits.max_accel_mps2)
-                        + speed * dt + closing * (speed / limits.max_accel_mps2 + dt)
-                        + (speed + closing) * dt)
-        if math.hypot(dx, dy) > holds_within:
+        if math.hypot(dx, dy) > self._hold_distance(speed, closing) + (speed + closing) * dt:
             return True
         if older is None:
             return False
