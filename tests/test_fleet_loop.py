@@ -171,6 +171,20 @@ def test_coverage_book_is_a_grow_only_union(small_world):
     assert book.covered.sum() == 3
 
 
+def test_start_poses_spread_from_a_chosen_first_cell(small_world):
+    """Spread from a given first cell (the benchmark's other start sets): the first pose
+    stands on that cell's anchor, the others on distinct cells, two radii apart."""
+    _, world = small_world
+    default = spread_start_poses(world, 3)
+    first = world.cell_of(*default[2][:2])  # spread from where the third stood
+    poses = spread_start_poses(world, 3, first)
+    assert np.allclose(poses[0][:2], world.anchor_xy(first))
+    assert len({world.cell_of(x, y) for x, y, _ in poses}) == 3
+    xy = np.array([p[:2] for p in poses])
+    assert min(np.hypot(*(a - b)) for i, a in enumerate(xy) for b in xy[i + 1:]) >= 0.3
+    assert poses != default
+
+
 def test_coverage_book_repartitions_what_remains(small_world):
     _, world = small_world
     robots = ["robot_1", "robot_2", "robot_3"]

@@ -209,11 +209,13 @@ def build_world(occ: OccupancyMap, robot: RobotSpec,
     return FleetWorld(fl, grid, measured)
 
 
-def spread_start_poses(world: FleetWorld, k: int) -> list[tuple[float, float, float]]:
+def spread_start_poses(world: FleetWorld, k: int, first_cell: int | None = None
+                       ) -> list[tuple[float, float, float]]:
     """k start poses [m, rad] spread over the floor (farthest-point over the cells),
-    the first at the floor's start; all facing along +x."""
+    the first at the floor's start (or on ``first_cell``); all facing along +x."""
     grid = world.grid
-    start_cell = world.cell_of(*world.to_xy(np.array([world.floor.start_px]) + 0.5)[0])
+    start_cell = world.cell_of(*world.to_xy(np.array([world.floor.start_px]) + 0.5)[0]) \
+        if first_cell is None else first_cell
     if k > grid.n_cells:
         raise MapError(f"{world.floor.occ.source}: {k} robots do not fit on "
                        f"{grid.n_cells} coverage cells")
