@@ -222,6 +222,31 @@ def test_the_last_few_cells_beside_a_robot_are_its_own(small_world):
     assert book.remaining("robot_2") == book.remaining("robot_3") == 0
 
 
+def test_a_last_cell_goes_to_the_robot_nearest_along_the_floor(tmp_map):
+    """Fewer cells left than robots: a cell goes to the robot with the shortest way to
+    it, not to the one nearest in a straight line across a wall.  That one waited for
+    good behind an idle peer parked by the cell (freiburg079, other starts: stalled)."""
+    grey = np.zeros((64, 104), dtype=np.uint8)
+    grey[2:62, 2:102] = 254  # a 5 m x 3 m room
+    grey[2:50, 50:54] = 0    # a wall down its middle, a door at the bottom
+    occ = load_map(tmp_map(grey))
+    world = build_world(occ, RobotSpec(0.15), "center")
+
+    def cell(row: float, col: float) -> int:
+        return world.cell_of(*occ.pixel_to_world(np.array(row), np.array(col)))
+
+    target, across, along = cell(8.0, 58.0), cell(8.0, 44.0), cell(8.0, 80.0)
+    assert min(target, across, along) >= 0
+    grid = world.grid
+    gaps = [np.hypot(*(grid.blocks[c] - grid.blocks[target])) for c in (across, along)]
+    assert gaps[0] < gaps[1]  # the robot across the wall is nearer in a straight line
+    robots = ["robot_1", "robot_2", "robot_3"]
+    book = CoverageBook(world, robots)
+    book.merge([c for c in range(world.n_cells) if c != target])
+    book.partition(dict(zip(robots, [across, along, cell(56.0, 10.0)], strict=True)))
+    assert book.cells_of("robot_2") == [target]
+
+
 def test_cells_a_lost_body_walls_off_are_blocked(tmp_map):
     """A body in the mouth of a dead-end corridor: the corridor behind it is given up,
     the room in front of it is not (else the fleet would wait for it forever)."""

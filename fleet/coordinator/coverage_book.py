@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from decomposition import decompose
 from fleet.core.fleet_world import FleetWorld
@@ -83,9 +83,15 @@ class CoverageBook:
         cells = distinct_cells([positions[r] for r in robots], self.world)
         blocks = grid.blocks[cells]
         if todo.sum() < len(robots):
-            # Fewer cells than robots: each cell to its nearest robot.
+            # Fewer cells than robots: each cell to its nearest robot along the moves
+            # between cells.  The nearest in a straight line stood across a wall, 167 px
+            # round, and waited for good behind an idle peer parked 14 px from the cell
+            # (freiburg079, 3 robots from other starts: stalled, 1 cell left).
+            way = self._ways_from(cells)
             for c in np.nonzero(todo)[0]:
-                d = np.hypot(*(blocks - grid.blocks[c]).T)
+                d = np.where(np.isfinite(way[:, c]), way[:, c],
+                             np.inf if np.isfinite(way[:, c]).any()
+                             else np.hypot(*(blocks - grid.blocks[c]).T))
                 self.owner[c] = self.robots.index(robots[int(np.argmin(d))])
             return
         mask = np.zeros(grid.shape, dtype=bool)
@@ -105,6 +111,16 @@ class CoverageBook:
             for robot, cell in zip(robots, cells, strict=True):
                 beside = [int(c) for c in grid.neighbours[cell, ::2] if c >= 0 and todo[c]]
                 self.owner[beside] = self.robots.index(robot)
+
+    def _ways_from(self, cells: np.ndarray) -> np.ndarray:
+        """Shortest ways [lattice px] from each of ``cells`` to every cell over the moves
+        between cells, blocked cells left out (inf: none)."""
+        indptr, indices, lengths = self.world.grid.graph_csr()
+        n = self.world.n_cells
+        src = np.repeat(np.arange(n), np.diff(indptr))
+        open_ = ~self.blocked[src] & ~self.blocked[indices]
+        graph = csr_matrix((lengths[open_], (src[open_], indices[open_])), shape=(n, n))
+        return dijkstra(graph, indices=cells)
 
     def robot_lost(self, robot: str, positions: dict[str, int],
                    body_cells: int | list[int] = -1,
