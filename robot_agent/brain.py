@@ -847,6 +847,11 @@ class AgentBrain:
                                                          straighten=False))
         move = self._follow(points, nxt, newly)
         move.lookahead_m = self._lookahead_to(nxt)
+        if self._off_anchor(x, y):
+            # Its first point is reached, not passed within the base's 2 cm: a robot
+            # 2.0 cm off it by a wall drove on straight to the second, a leg nobody
+            # checked, into the wall (aws_small_warehouse, 3 robots, other starts).
+            move.tolerance_m = VISIT_TOLERANCE_M
         return move
 
     def _uturn_through(self, came_from: int, end: int, shift: int, start: int
@@ -901,8 +906,7 @@ class AgentBrain:
         back from a cut link, turtlebot3_world: 1,028 contacts)."""
         fl = self.world.floor
         here = np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
-        anchor = self.world.grid.anchors[self.state.cell]
-        if np.hypot(*(here - anchor)) * fl.lattice.resolution_m <= OFF_ANCHOR_M:
+        if not self._off_anchor(x, y):
             return points  # where moves start: they are checked from the anchor
         first = np.array(fl.lattice.world_to_pixel(points[0, 0], points[0, 1]), dtype=float)
         # Clear with the planning margin, as the move itself: a leg clear at the bare
@@ -921,6 +925,14 @@ class AgentBrain:
         lead = shortcut_polyline(fl.blocked_padded, np.array(pixels, dtype=float) + 0.5,
                                  fl.clear_radius_px)
         return np.concatenate([self.world.to_xy(lead), points])
+
+    def _off_anchor(self, x: float, y: float) -> bool:
+        """Whether (x, y) [m] lies farther than OFF_ANCHOR_M from the robot's cell's
+        anchor, where its moves start."""
+        fl = self.world.floor
+        here = np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
+        anchor = self.world.grid.anchors[self.state.cell]
+        return bool(np.hypot(*(here - anchor)) * fl.lattice.resolution_m > OFF_ANCHOR_M)
 
     def _leg_ok(self, here_px: np.ndarray, goal_px: np.ndarray,
                 blocked_padded: np.ndarray, radius_px: float | None = None) -> bool:

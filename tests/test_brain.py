@@ -337,6 +337,22 @@ def test_visit_points_with_origins_off_the_lattice_are_dropped(world):
     assert [p[2] for p in brain.visits] == [5.0, NO_WAY_IN]
 
 
+def test_a_move_led_in_from_off_the_anchor_reaches_its_first_point(world):
+    """A robot 2 cm off its cell's anchor (it stood at a visit point by a wall) is to
+    reach its move's first point, not pass it within the base's 2 cm: passed, the base
+    drove straight to the second, a leg nobody checked, into the wall
+    (aws_small_warehouse, 3 robots, other starts).  On the anchor the move is as ever."""
+    _, world = world
+    grid = world.grid
+    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
+    x0, y0 = world.anchor_xy(start)
+    for off_m, tolerance in ((0.0, 0.0), (0.02, VISIT_TOLERANCE_M)):
+        brain = AgentBrain(world, "robot_1", rank=0)
+        brain.assign(list(range(world.n_cells)), 1)
+        decision = brain.decide(EventKind.WAKE, 0, x0, y0 + off_m)
+        assert len(decision.waypoints) and decision.tolerance_m == tolerance
+
+
 def test_a_visit_point_in_a_lost_bodys_cell_is_driven_to_not_waited_for(world):
     """A lost body blocks the cells round it for the sweep, but a visit point in one of
     them, clear of the body (two radii and a guard), is a goal like any other: the
