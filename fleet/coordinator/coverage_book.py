@@ -114,13 +114,18 @@ class CoverageBook:
 
     def _ways_from(self, cells: np.ndarray) -> np.ndarray:
         """Shortest ways [lattice px] from each of ``cells`` to every cell over the moves
-        between cells, blocked cells left out (inf: none)."""
+        between cells, blocked cells left out but ``cells`` (inf: none)."""
+        open_ = ~self.blocked
+        open_[cells] = True  # a robot beside a body still stands where it stands
+        return dijkstra(self._moves_between(open_), indices=cells)
+
+    def _moves_between(self, open_: np.ndarray) -> csr_matrix:
+        """The moves between cells [lattice px] whose two ends are ``open_`` (a mask)."""
         indptr, indices, lengths = self.world.grid.graph_csr()
         n = self.world.n_cells
         src = np.repeat(np.arange(n), np.diff(indptr))
-        open_ = ~self.blocked[src] & ~self.blocked[indices]
-        graph = csr_matrix((lengths[open_], (src[open_], indices[open_])), shape=(n, n))
-        return dijkstra(graph, indices=cells)
+        keep = open_[src] & open_[indices]
+        return csr_matrix((lengths[keep], (src[keep], indices[keep])), shape=(n, n))
 
     def robot_lost(self, robot: str, positions: dict[str, int],
                    body_cells: int | list[int] = -1,
@@ -171,14 +176,9 @@ class CoverageBook:
                   if r in self.alive and 0 <= positions.get(r, -1) < self.world.n_cells]
         if not starts:
             return np.zeros(self.world.n_cells, dtype=bool)
-        indptr, indices, _ = self.world.grid.graph_csr()
-        n = self.world.n_cells
         open_ = ~self.blocked
         open_[starts] = True  # a robot beside the body still stands where it stands
-        src = np.repeat(np.arange(n), np.diff(indptr))
-        keep = open_[src] & open_[indices]
-        graph = csr_matrix((np.ones(int(keep.sum())), (src[keep], indices[keep])), shape=(n, n))
-        _, labels = connected_components(graph, directed=False)
+        _, labels = connected_components(self._moves_between(open_), directed=False)
         return ~np.isin(labels, labels[starts]) & open_
 
     def rebalance_if_idle(self, positions: dict[str, int], min_cells: int = 1,
