@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 
 from fleet.core.choices import Rule
 from fleet.core.completion import NO_WAY_IN, REACH_M
+from fleet.core.controller import ControllerParams
 from fleet.core.cornering import flow_vertices, uturn_is_clear, uturn_points
 from fleet.core.fleet_world import PLANNING_CLEARANCE_M, FleetWorld
 from fleet.core.geometry import pixel_path, polyline_is_clear, segment_is_clear, shortcut_polyline
@@ -847,12 +848,24 @@ class AgentBrain:
                                                          straighten=False))
         move = self._follow(points, nxt, newly)
         move.lookahead_m = self._lookahead_to(nxt)
-        if self._off_anchor(x, y):
+        if self._off_anchor(x, y) and not self._may_pass_first(x, y, points):
             # Its first point is reached, not passed within the base's 2 cm: a robot
             # 2.0 cm off it by a wall drove on straight to the second, a leg nobody
             # checked, into the wall (aws_small_warehouse, 3 robots, other starts).
             move.tolerance_m = VISIT_TOLERANCE_M
         return move
+
+    def _may_pass_first(self, x: float, y: float, points: np.ndarray) -> bool:
+        """Whether the base may pass a route's first point [m] within its position
+        tolerance from (x, y) [m]: the point lies well beyond it (twice: the robot
+        turns towards it first, and backs up), or the leg from there on to the second
+        point is clear with the planning margin."""
+        if len(points) < 2 or math.hypot(points[0, 0] - x, points[0, 1] - y) > \
+                2 * ControllerParams().position_tolerance_m:
+            return True
+        fl = self.world.floor
+        here, second = self._to_px(np.array([[x, y], points[1]], dtype=float))
+        return self._leg_ok(here, second, fl.blocked_padded, fl.clear_radius_px)
 
     def _uturn_through(self, came_from: int, end: int, shift: int, start: int
                        ) -> np.ndarray | None:

@@ -337,20 +337,27 @@ def test_visit_points_with_origins_off_the_lattice_are_dropped(world):
     assert [p[2] for p in brain.visits] == [5.0, NO_WAY_IN]
 
 
-def test_a_move_led_in_from_off_the_anchor_reaches_its_first_point(world):
-    """A robot 2 cm off its cell's anchor (it stood at a visit point by a wall) is to
-    reach its move's first point, not pass it within the base's 2 cm: passed, the base
-    drove straight to the second, a leg nobody checked, into the wall
-    (aws_small_warehouse, 3 robots, other starts).  On the anchor the move is as ever."""
-    _, world = world
-    grid = world.grid
-    start = int(np.argmax((grid.neighbours[:, ::2] >= 0).all(axis=1)))
-    x0, y0 = world.anchor_xy(start)
-    for off_m, tolerance in ((0.0, 0.0), (0.02, VISIT_TOLERANCE_M)):
-        brain = AgentBrain(world, "robot_1", rank=0)
-        brain.assign(list(range(world.n_cells)), 1)
-        decision = brain.decide(EventKind.WAKE, 0, x0, y0 + off_m)
-        assert len(decision.waypoints) and decision.tolerance_m == tolerance
+def test_a_move_led_in_by_a_wall_reaches_its_first_point(tmp_map):
+    """A robot a few millimetres from a wall and 2 cm from its move's first point is to
+    reach that point, not pass it within the base's 2 cm: passed, the base drove
+    straight on to the second, a leg nobody checked, into the wall
+    (aws_small_warehouse, 3 robots, other starts).  In the open, or with the first
+    point farther off, the base may pass it as ever."""
+    grey = np.zeros((44, 64), dtype=np.uint8)
+    grey[2:-2, 2:-2] = 254  # a 3 m x 2 m room
+    occ = load_map(tmp_map(grey))
+    world = build_world(occ, RobotSpec(0.15), "center")
+    brain = AgentBrain(world, "robot_1", rank=0)
+    x, y = occ.pixel_to_world(np.array(2.0 + 0.154 / occ.resolution_m), np.array(20.0))
+    x, y = float(x), float(y)  # 4 mm below the top wall
+    down = -1.0 if occ.pixel_to_world(np.array(10.0), np.array(20.0))[1] < y else 1.0
+    along = np.array([[x + 0.015, y], [x + 1.0, y]])  # on along the wall
+    away = np.array([[x + 0.015, y], [x + 0.015, y + down * 1.0]])
+    assert not brain._may_pass_first(x, y, along)
+    assert brain._may_pass_first(x, y, np.array([[x + 0.05, y], [x + 1.0, y]]))
+    mx, my = (float(v) for v in occ.pixel_to_world(np.array(22.0), np.array(32.0)))
+    assert brain._may_pass_first(mx, my, np.array([[mx + 0.015, my], [mx + 1.0, my]]))
+    assert brain._may_pass_first(x, y, away)  # straight away from the wall
 
 
 def test_a_visit_point_in_a_lost_bodys_cell_is_driven_to_not_waited_for(world):
