@@ -1,7 +1,7 @@
 """The fleet's figures against the continuous truth, in one process, on many maps.
 
     python benchmarks/bench_fleet_truth.py MAP.yaml [MAP.yaml ...] [--robots 3] [--no-edge-pass]
-        [--starts N]
+        [--starts N] [--first-set K]
 
 The same loop and policy as `fleet up` (lockstep: the same makespan to the tick, tested),
 without the bus.  Per map: completed, makespan [sim s], the 1 cm grid coverage of the
@@ -16,7 +16,8 @@ centre (the table the earlier sessions recorded), the others spread from a cell 
 by a generator seeded with the set's number.  One run's makespan swings by several per
 cent with a small change of the policy (which robot reaches a point first, who is
 re-shared what), so compare changes on the means over several sets: a last table gives
-each map's mean and the geometric mean of makespan / T* over the maps.
+each map's mean and the geometric mean of makespan / T* over the maps.  ``--first-set K``
+runs the sets K .. K + N - 1 (new starts, to look for faults the first sets do not meet).
 """
 
 from __future__ import annotations
@@ -51,9 +52,13 @@ def main() -> None:
     ap.add_argument("--no-edge-pass", action="store_true")
     ap.add_argument("--starts", type=int, default=1,
                     help="sets of start poses per map (see the module)")
+    ap.add_argument("--first-set", type=int, default=0,
+                    help="number of the first start set (see the module)")
     args = ap.parse_args()
     if args.starts < 1:
         ap.error(f"--starts must be at least 1, got {args.starts}")
+    if args.first_set < 0:
+        ap.error(f"--first-set must be at least 0, got {args.first_set}")
     print("| map | start set | robots | completed | makespan s | 1 cm coverage % | makespan / T* | "
           "redundancy | rotation rad/m² | wall contacts | closest centres m | "
           "completion points | wall s |")
@@ -63,7 +68,7 @@ def main() -> None:
         occ = load_map(map_path)
         world = build_world(occ, RobotSpec(0.15), "center")
         runs = [fleet_run(world, occ, args.robots, start_set, args.no_edge_pass, map_path.stem)
-                for start_set in range(args.starts)]
+                for start_set in range(args.first_set, args.first_set + args.starts)]
         means.append((map_path.stem, {key: float(np.mean([r[key] for r in runs]))
                                       for key in runs[0]}))
     if args.starts > 1 or len(means) > 1:
