@@ -499,14 +499,18 @@ class AgentBrain:
         it stands (``here_px``, lattice (row, col)), or None.
 
         The robot may stand closer to a wall than planning allows, even touching it
-        after a bump, so this one leg is checked with its true radius from a point
-        LEAVE_PX along it: it must lead away from whatever the robot touches.  Pixels
+        after a bump, so this one leg is checked with its true radius and the edge
+        pass's margin (``FleetWorld.edge_radius_px``) from a point LEAVE_PX along it: it
+        must lead away from whatever the robot touches.  Pixels
         that bring it nearer a peer standing within HELD_BY_M come last: its base holds
         it there, and two robots 0.32 m apart, each led in towards the other first,
         held each other for good (freiburg079, 3 robots: stalled with 19 cells left)."""
         fl = self.world.floor
         blocked_padded, reachable = lattice
-        true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+        # With the edge pass's margin: a leg clear by 0.15 mm at the bare radius was
+        # driven 0.35 mm off its line (the base turns to within 0.01 rad) into the
+        # wall, and the robot bumped on there 144 times (turtlebot3_house, other starts).
+        leave_px = self.world.edge_radius_px
         r0, c0 = int(here_px[0]), int(here_px[1])
         h, w = reachable.shape
         top, left = max(r0 - search_px, 0), max(c0 - search_px, 0)
@@ -527,7 +531,7 @@ class AgentBrain:
         for k in order:
             lead = here_px + (goals[k] - here_px) * min(LEAVE_PX / max(gaps[k], 1e-9), 1.0)
             if segment_is_clear(blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
-                                true_px):
+                                leave_px):
                 return int(goals[k][0]), int(goals[k][1])
         return None
 

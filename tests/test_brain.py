@@ -360,6 +360,28 @@ def test_a_move_led_in_by_a_wall_reaches_its_first_point(tmp_map):
     assert brain._may_pass_first(x, y, away)  # straight away from the wall
 
 
+def test_the_way_out_from_by_a_wall_keeps_a_margin_from_it():
+    """A robot 5 mm from a wall (it stood at an edge-pass point) is led out along a leg
+    that clears the walls by the edge pass's margin.  Checked at the bare radius, the
+    leg chosen cleared a wall corner by 0.15 mm; driven 0.35 mm off its line, it
+    touched, and the robot bumped on there 144 times (turtlebot3_house, other starts)."""
+    occ = load_map(shared_map("turtlebot3_house"))
+    world = build_world(occ, RobotSpec(0.15), "center")
+    brain = AgentBrain(world, "robot_1", rank=0)
+    # A peer 0.4 m off: ways out that lead nearer to it come last.
+    brain.peer("robot_3", 722, -1, 1, 1.6702, 1.3983, "completing")
+    fl = world.floor
+    here = np.array(fl.lattice.world_to_pixel(np.array(1.5638), np.array(1.0557)), dtype=float)
+    start = brain._way_out(here, brain.lattice)
+    assert start is not None
+    goal = np.array(start, dtype=float) + 0.5
+    lead = here + (goal - here) * min(0.25 / float(np.hypot(*(goal - here))), 1.0)
+    margin_px = 0.001 / fl.lattice.resolution_m
+    true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
+    assert segment_is_clear(fl.blocked_padded, lead[0], lead[1], goal[0], goal[1],
+                            true_px + margin_px)
+
+
 def test_a_visit_point_in_a_lost_bodys_cell_is_driven_to_not_waited_for(world):
     """A lost body blocks the cells round it for the sweep, but a visit point in one of
     them, clear of the body (two radii and a guard), is a goal like any other: the
