@@ -510,7 +510,7 @@ class AgentBrain:
         # With the edge pass's margin: a leg clear by 0.15 mm at the bare radius was
         # driven 0.35 mm off its line (the base turns to within 0.01 rad) into the
         # wall, and the robot bumped on there 144 times (turtlebot3_house, other starts).
-        leave_px = self.world.edge_radius_px
+        radius_px = self.world.edge_radius_px
         r0, c0 = int(here_px[0]), int(here_px[1])
         h, w = reachable.shape
         top, left = max(r0 - search_px, 0), max(c0 - search_px, 0)
@@ -531,7 +531,7 @@ class AgentBrain:
         for k in order:
             lead = here_px + (goals[k] - here_px) * min(LEAVE_PX / max(gaps[k], 1e-9), 1.0)
             if segment_is_clear(blocked_padded, lead[0], lead[1], goals[k][0], goals[k][1],
-                                leave_px):
+                                radius_px):
                 return int(goals[k][0]), int(goals[k][1])
         return None
 
