@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 
 from fleet import bus
 from fleet.cli import app
+from fleet.coordinator.journal import JOURNAL_NAME
 from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
@@ -76,6 +77,7 @@ def test_out_must_be_a_new_or_empty_folder_or_an_old_run_with_force(tmp_path):
     old.mkdir()
     (old / "run.json").write_text("{}")
     (old / "sim.log").write_text("")
+    (old / JOURNAL_NAME).write_text("")  # the coordinator's journal is the run's too
     assert_one_line_error(fleet("up", "--out", str(old)), "already holds a run record; choose a "
                                                         "new --out; pass --force to replace it")
     (tmp_path / "home").mkdir()
