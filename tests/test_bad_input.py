@@ -21,12 +21,11 @@ from typer.testing import CliRunner
 
 from fleet import bus
 from fleet.cli import app
-from fleet.coordinator.journal import JOURNAL_NAME
 from fleet.core.fleet_scenario import FleetScenario, RobotStart
 from fleet.core.floor import prepare_floor
 from fleet.core.footprint import RobotSpec
 from fleet.core.maps import MapError, load_map
-from fleet.core.run_record import prepare_run_dir
+from fleet.core.run_record import JOURNAL_NAME, prepare_run_dir
 
 
 def cli(*args: str, module: str = "fleet.cli", timeout: float = 120) -> subprocess.CompletedProcess:

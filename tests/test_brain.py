@@ -20,6 +20,7 @@ from fleet.core.robot_base import BaseParams, EventKind, RobotBase
 from fleet.sim.simulator import SimConfig, SimRobot, Simulator
 from robot_agent.brain import (
     BLOCKED_AVOID_M,
+    LEAVE_PX,
     MAX_STRIKES,
     PARK_CLEAR_M,
     VISIT_TOLERANCE_M,
@@ -375,7 +376,7 @@ def test_the_way_out_from_by_a_wall_keeps_a_margin_from_it():
     start = brain._way_out(here, brain.lattice)
     assert start is not None
     goal = np.array(start, dtype=float) + 0.5
-    lead = here + (goal - here) * min(0.25 / float(np.hypot(*(goal - here))), 1.0)
+    lead = here + (goal - here) * min(LEAVE_PX / float(np.hypot(*(goal - here))), 1.0)
     margin_px = 0.001 / fl.lattice.resolution_m
     true_px = (fl.robot.radius_m - PLANNING_CLEARANCE_M) / fl.lattice.resolution_m
     assert segment_is_clear(fl.blocked_padded, lead[0], lead[1], goal[0], goal[1],

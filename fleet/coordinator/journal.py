@@ -22,8 +22,6 @@ import msgspec
 from fleet.bus import AckMsg, IntentMsg, TrajectoryMsg
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 
-JOURNAL_NAME = "journal.jsonl"  # in the run directory
-
 
 class JournalError(ValueError):
     """A journal that cannot be read; the text says where and why."""

@@ -36,10 +36,11 @@ from fleet.coordinator.access import fleet_access
 from fleet.coordinator.batch_barrier import BatchBarrier
 from fleet.coordinator.coordinator_policy import CoordinatorPolicy
 from fleet.coordinator.fleet_record import contact_record
-from fleet.coordinator.journal import JOURNAL_NAME, Journal, read_journal, replay
+from fleet.coordinator.journal import Journal, read_journal, replay
 from fleet.core.fleet_scenario import FleetScenario
 from fleet.core.fleet_world import build_world
 from fleet.core.maps import load_map
+from fleet.core.run_record import JOURNAL_NAME  # in the run directory
 from fleet.ros2.grids import coverage_values, grid_frame, region_values
 from fleet.ros2.messages import RosCodec, RosType
 from fleet.ros2.ros_bus import RosPublisher, RosTopics

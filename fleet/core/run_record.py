@@ -75,10 +75,11 @@ def write_run_json(path: Path, *, map_path: str, robot_radius_m: float, coverage
     path.write_text(json.dumps(record, indent=2) + "\n")
 
 
-# And <part>.log; journal.jsonl is the coordinator's (fleet.coordinator.journal): left
-# out, a second `make demo` refused the first one's folder as holding other files.
+JOURNAL_NAME = "journal.jsonl"  # the coordinator's journal (fleet.coordinator.journal)
+# And <part>.log.  The journal is a run's file too: left out, a second `make demo`
+# refused the first one's folder as holding other files.
 RUN_FILES = ("run.json", "trajectories.csv", "coverage.png", "scenario.json",
-             "recording.rrd", "journal.jsonl")
+             "recording.rrd", JOURNAL_NAME)
 
 
 def prepare_run_dir(out: Path, force: bool = False) -> None:
