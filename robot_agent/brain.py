@@ -921,10 +921,10 @@ class AgentBrain:
         point; then the way to that point goes round it on the lattice.  A robot that
         drove straight into the wall there bumped into it again and again (a robot
         back from a cut link, turtlebot3_world: 1,028 contacts)."""
-        fl = self.world.floor
-        here = np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
         if not self._off_anchor(x, y):
             return points  # where moves start: they are checked from the anchor
+        fl = self.world.floor
+        here = np.array(fl.lattice.world_to_pixel(np.array(x), np.array(y)), dtype=float)
         first = np.array(fl.lattice.world_to_pixel(points[0, 0], points[0, 1]), dtype=float)
         # Clear with the planning margin, as the move itself: a leg clear at the bare
         # radius grazed the wall and touched it (turtlebot3_world, a robot lost at 10 s).
